@@ -1,0 +1,1 @@
+"""Analysis of run outputs: rheology, microstructure, clusters (small compute objects)."""

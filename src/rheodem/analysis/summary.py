@@ -1,0 +1,398 @@
+"""Whole-run analysis: rheology + microstructure of a run directory in one call.
+
+:class:`RunAnalysis` reads a run directory (:class:`~rheodem.analysis.rundir.RunDir`),
+analyses the stress log (:mod:`rheodem.analysis.rheology`) and the trajectory frames of
+the plateau window (:mod:`rheodem.analysis.microstructure`,
+:mod:`rheodem.analysis.clusters`) with one pair search per frame, and offers the
+result as a JSON-ready dict (:meth:`RunAnalysis.to_dict`) and as readable text
+(:meth:`RunAnalysis.format`). :func:`analyze_run` is the one-line entry point used
+by ``rheodem analyze``.
+
+Plateau window: OS -- the last ``window`` whole cycles (default 10) of the stress log,
+and the frames written from the start of that window on; SS -- the samples after the
+transient (found automatically, or ``discard_strain``), and the frames from that
+accumulated strain on.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rheodem.analysis.base import Compute, computed_property
+from rheodem.analysis.clusters import Hydroclusters
+from rheodem.analysis.microstructure import (
+    ContactStatistics, Fabric, GapDistribution, MeanSquareDisplacement, adhesive_force_scale,
+    pairs_of, relative_shear_rate,
+)
+from rheodem.analysis.rheology import OscillatoryShearRheology, SteadyShearRheology
+from rheodem.analysis.rundir import RunDir, RunDirError, Snapshot
+
+__all__ = ["RunAnalysis", "analyze_run"]
+
+
+def _f(x: Any) -> float | None:
+    """JSON-safe float (None for nan/inf/None)."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+class RunAnalysis(Compute):
+    """Rheology and microstructure of a run directory.
+
+    Args:
+        window: plateau window in cycles (OS; default 10). In SS, a number of trailing
+            stress samples overriding the automatic transient (None: automatic).
+        discard_strain: SS only: accumulated strain discarded as transient (overrides
+            the automatic detection and ``window``).
+        gap_cutoff: interaction range for gaps, fabric and pair numbers [a] (0.2).
+        cluster_gap: hydrocluster adjacency threshold on the gap [a] (0.05).
+        min_cluster_size: smallest hydrocluster (2); min_neighbors: DBSCAN core (1).
+        max_frames: analyse at most this many window frames (evenly spaced; None: all).
+        reversible_threshold: MSD per cycle below which an OS state is reversible [a^2].
+    """
+
+    def __init__(self, window: int | None = None, discard_strain: float | None = None,
+                 gap_cutoff: float = 0.2, cluster_gap: float = 0.05, min_cluster_size: int = 2,
+                 min_neighbors: int = 1, max_frames: int | None = None,
+                 reversible_threshold: float = 1e-3):
+        if window is not None and window < 1:
+            raise ValueError("window must be >= 1")
+        if max_frames is not None and max_frames < 1:
+            raise ValueError("max_frames must be >= 1")
+        self.window = window
+        self.discard_strain = discard_strain
+        self.gap_cutoff = float(gap_cutoff)
+        self.cluster_gap = float(cluster_gap)
+        self.min_cluster_size = int(min_cluster_size)
+        self.min_neighbors = int(min_neighbors)
+        self.max_frames = max_frames
+        self.reversible_threshold = float(reversible_threshold)
+
+    def _settings(self):
+        return {k: getattr(self, k) for k in ("window", "discard_strain", "gap_cutoff", "cluster_gap",
+                                              "min_cluster_size", "min_neighbors", "max_frames",
+                                              "reversible_threshold")}
+
+    # ------------------------------------------------------------------ compute
+    def compute(self, run: RunDir | str | Path) -> "RunAnalysis":
+        """Analyse ``run`` (a :class:`RunDir` or its path)."""
+        run = run if isinstance(run, RunDir) else RunDir(run)
+        self._run = run
+        self._warnings: list[str] = []
+        if run.oscillatory:
+            g0, w = run.strain_amplitude, run.angular_frequency
+            if g0 is None or w is None:
+                raise RunDirError(f"{run.path}/run.json: oscillatory flow without strain_amplitude/"
+                                  "angular_frequency")
+            rh = OscillatoryShearRheology(g0, w, window=self.window or 10).compute(run.stress)
+            if rh.window_cycles < (self.window or 10):
+                self._warnings.append(f"only {rh.n_cycles} whole cycles: plateau over {rh.window_cycles}")
+            t0 = rh.window_start_time
+        else:
+            discard = self.discard_strain
+            if discard is None and self.window is not None:
+                s = run.stress["strain_total"]
+                discard = float(s[max(s.size - int(self.window), 0)])
+            rh = SteadyShearRheology(discard_strain=discard).compute(run.stress)
+            t0 = float(run.stress["t"][rh.start])
+        self._rheology = rh
+        if not rh.steady:
+            self._warnings.append("the plateau drifts significantly (not steady)")
+        self._frames_used: list[int] = []
+        self._gaps = self._fabric = self._contacts = self._msd = None
+        self._clusters = None
+        self._cluster_frac = np.empty(0)
+        self._cluster_spans = np.empty(0, dtype=bool)
+        self._cluster_sizes = np.empty(0, dtype=np.int64)
+        self._last_snapshot: Snapshot | None = None
+        if run.has_trajectory:
+            self._analyse_frames(run, t0)
+        else:
+            self._warnings.append("no trajectory frames: no microstructure")
+        self._mark_computed()
+        return self
+
+    def _analyse_frames(self, run: RunDir, t0: float) -> None:
+        times = run.frame_times()
+        idx = np.nonzero(times >= t0 - 1e-9 * max(abs(t0), 1.0))[0]
+        if idx.size == 0:
+            idx = np.array([times.size - 1])
+            self._warnings.append("no frame inside the plateau window: using the last frame")
+        if self.max_frames is not None and idx.size > self.max_frames:
+            idx = idx[np.unique(np.linspace(0, idx.size - 1, self.max_frames).round().astype(int))]
+        cutoff = max(self.gap_cutoff, self.cluster_gap)
+        snaps: list[Snapshot] = []
+        pairs = []
+        hc = Hydroclusters(self.cluster_gap, self.min_cluster_size, self.min_neighbors)
+        frac, spans, sizes = [], [], []
+        for s in run.snapshots(idx, unwrapped=True):
+            p = pairs_of(s, cutoff)
+            hc.compute(s, p)
+            frac.append(hc.largest_cluster_fraction)
+            spans.append(hc.spans)
+            sizes.append(hc.cluster_sizes)
+            # keep positions-free copies for the pooled measures (pairs carry all they need)
+            snaps.append(s)
+            pairs.append(p)
+        self._frames_used = [int(k) for k in idx]
+        self._gaps = GapDistribution(self.gap_cutoff).compute(snaps, pairs)
+        self._fabric = Fabric(self.gap_cutoff).compute(snaps, pairs)
+        self._contacts = ContactStatistics(self.gap_cutoff).compute(snaps, pairs)
+        self._clusters = hc  # of the last window frame
+        self._last_snapshot = snaps[-1]
+        self._cluster_frac = np.array(frac)
+        self._cluster_spans = np.array(spans, dtype=bool)
+        self._cluster_sizes = np.concatenate(sizes) if sizes else np.empty(0, np.int64)
+        # mean-square displacement between frames
+        unw = [s.unwrapped for s in snaps]
+        if all(u is not None for u in unw):
+            if run.oscillatory:
+                cyc = np.array([s.cycle for s in snaps])
+                strobe = np.nonzero(np.abs(cyc - np.rint(cyc)) < 1e-6)[0]
+                if strobe.size >= 2 and np.allclose(np.diff(np.rint(cyc[strobe])), 1.0):
+                    self._msd = MeanSquareDisplacement((0, 1, 2), self.reversible_threshold).compute(
+                        np.stack([unw[k] for k in strobe]), lag_unit=1.0)
+            else:
+                st = np.array([s.strain_total for s in snaps])
+                if st.size >= 3:
+                    d = np.diff(st)
+                    if np.all(d > 0) and np.ptp(d) <= 1e-6 * d.mean() + 1e-12:
+                        self._msd = MeanSquareDisplacement((1, 2), self.reversible_threshold).compute(
+                            np.stack(unw), lag_unit=float(d.mean()))
+
+    # ------------------------------------------------------------------ results
+    @computed_property
+    def run(self) -> RunDir:
+        return self._run
+
+    @computed_property
+    def rheology(self) -> SteadyShearRheology | OscillatoryShearRheology:
+        return self._rheology
+
+    @computed_property
+    def gaps(self) -> GapDistribution | None:
+        return self._gaps
+
+    @computed_property
+    def fabric(self) -> Fabric | None:
+        return self._fabric
+
+    @computed_property
+    def contacts(self) -> ContactStatistics | None:
+        return self._contacts
+
+    @computed_property
+    def clusters(self) -> Hydroclusters | None:
+        """Hydroclusters of the last analysed frame."""
+        return self._clusters
+
+    @computed_property
+    def last_snapshot(self) -> Snapshot | None:
+        """The last analysed frame (the one :attr:`clusters` refers to)."""
+        return self._last_snapshot
+
+    @computed_property
+    def msd(self) -> MeanSquareDisplacement | None:
+        return self._msd
+
+    @computed_property
+    def frames_used(self) -> list[int]:
+        return self._frames_used
+
+    @computed_property
+    def warnings(self) -> list[str]:
+        return self._warnings
+
+    @computed_property
+    def sr_repl(self) -> float | None:
+        """Sr_repl from run.json (or b rate / F_r from the configuration), None without repulsion."""
+        run = self._run
+        v = run.meta.get("groups", {}).get("sr_repl")
+        if v is not None:
+            return float(v)
+        rep = run.config.get("repulsion")
+        if rep and rep.get("force"):
+            return relative_shear_rate(rep["force"], run.reference_rate, self._prefactor())
+        return None
+
+    def _prefactor(self) -> float:
+        run = self._run
+        c = run.meta.get("groups", {}).get("sr_prefactor")
+        if c is None:
+            c = run.config.get("groups", {}).get("sr_prefactor", 1e-3)
+        return float(c)
+
+    @computed_property
+    def adhesive_force(self) -> float | None:
+        """F_a = A abar/(12 <h>^2 + 12 eps^2) with the measured median gap (None without attraction).
+
+        abar is the median harmonic-mean radius of the pooled interacting pairs (1 for
+        a monodisperse suspension); eps = config epsilon x abar.
+        """
+        att = self._run.config.get("attraction")
+        if not att or att.get("hamaker") is None or self._gaps is None or not self._gaps.gaps.size:
+            return None
+        return adhesive_force_scale(att["hamaker"], self._gaps.median_gap, att.get("epsilon", 0.1),
+                                    self._gaps.median_abar)
+
+    @computed_property
+    def sr_attr(self) -> float | None:
+        """Sr_attr = b rate / F_a, b = 6 pi mu a^2 c (a = 1), rate = gamma_dot or gamma0 omega."""
+        fa = self.adhesive_force
+        if fa is None:
+            return None
+        return relative_shear_rate(fa, self._run.reference_rate, self._prefactor())
+
+    # ------------------------------------------------------------------ output
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (non-finite numbers as None)."""
+        if not self._called_compute:
+            raise AttributeError("RunAnalysis.to_dict: call compute() first")
+        run, rh = self._run, self._rheology
+        d: dict[str, Any] = {"path": str(run.path), "flow": run.flow,
+                             "n_particles": run.n_particles, "volume_fraction": _f(run.volume_fraction),
+                             "reference_rate": _f(run.reference_rate)}
+        if isinstance(rh, OscillatoryShearRheology):
+            d.update(strain_amplitude=_f(rh.strain_amplitude), angular_frequency=_f(rh.angular_frequency),
+                     n_cycles=rh.n_cycles, window_cycles=rh.window_cycles,
+                     strain=_f(run.stress["strain_total"][-1]))
+            for name, p in (("eta_prime", rh.eta_prime_plateau), ("eta_double_prime", rh.eta_double_prime_plateau),
+                            ("eta_star", rh.eta_star_plateau)):
+                d[name] = _f(p.mean)
+                d[f"{name}_err"] = _f(p.err)
+                d[f"{name}_slope"] = _f(p.slope)
+                d[f"{name}_slope_err"] = _f(p.slope_err)
+            i3 = rh.i3_i1_plateau
+            d["i3_i1"] = None if i3 is None else _f(i3.mean)
+            d["i3_i1_err"] = None if i3 is None else _f(i3.err)
+            d["per_cycle"] = {"gamma_tot": rh.gamma_tot.tolist(), "eta_prime": rh.eta_prime.tolist(),
+                              "eta_double_prime": rh.eta_double_prime.tolist(),
+                              "eta_star": rh.eta_star.tolist(),
+                              "i3_i1": [_f(v) for v in rh.i3_i1]}
+            d["budget_double_prime"] = {c: _f(s.share) for c, s in rh.budget_double_prime.items()}
+        else:
+            d.update(strain=_f(run.stress["strain_total"][-1]), discarded_strain=_f(rh.discarded_strain),
+                     n_samples=int(rh.eta_series.size - rh.start))
+            d["eta_r"], d["eta_r_err"] = _f(rh.eta_r.mean), _f(rh.eta_r.err)
+            d["eta_r_slope"], d["eta_r_slope_err"] = _f(rh.steady_check.slope), _f(rh.steady_check.slope_err)
+            for name in ("n1", "n2", "pressure"):
+                b = getattr(rh, name)
+                d[name] = None if b is None else _f(b.mean)
+                d[f"{name}_err"] = None if b is None else _f(b.err)
+        d["steady"] = bool(rh.steady)
+        d["budget"] = {c: _f(s.share) for c, s in rh.budget.items()}
+        d["budget_values"] = {c: {"value": _f(s.value), "err": _f(s.err)} for c, s in rh.budget.items()}
+        d["sr_repl"] = _f(self.sr_repl)
+        d["sr_attr"] = _f(self.sr_attr)
+        d["adhesive_force"] = _f(self.adhesive_force)
+        d["n_frames_used"] = len(self._frames_used)
+        if self._gaps is not None:
+            g, fab, con = self._gaps, self._fabric, self._contacts
+            d["median_gap"] = _f(g.median_gap)
+            d["median_abar"] = _f(g.median_abar)
+            d["pairs_per_frame"] = _f(g.pairs_per_frame.mean())
+            d["gap_histogram"] = {"edges": g.bin_edges.tolist(), "counts": g.histogram.tolist()}
+            d["fabric"] = [[_f(v) for v in row] for row in fab.mean_nn]
+            z = fab.xy_at_zero_strain
+            d["fabric_xy_zero_strain"] = None if z is None else _f(z.mean)
+            d["fabric_xy_zero_strain_err"] = None if z is None else _f(z.err)
+            d["mean_overlap"] = _f(con.mean_overlap)
+            d["max_overlap"] = _f(con.max_overlap)
+            d["contact_number"] = _f(con.mean_contact_number)
+            d["largest_cluster_fraction"] = _f(self._cluster_frac.mean())
+            d["largest_cluster_fraction_last"] = _f(self._clusters.largest_cluster_fraction)
+            d["n_clusters"] = int(self._clusters.n_clusters)
+            d["spanning_cluster"] = bool(self._clusters.spans)
+            d["spanning_fraction"] = _f(self._cluster_spans.mean())
+            s, c = np.unique(self._cluster_sizes, return_counts=True)
+            d["cluster_size_distribution"] = {"sizes": s.tolist(), "counts": c.tolist()}
+        else:
+            d.update(median_gap=None, mean_overlap=self._overlap_from_log(), largest_cluster_fraction=None)
+        if self._msd is not None:
+            d["msd_one_lag"] = _f(self._msd.msd_one_lag)
+            d["msd_lag_unit"] = "cycle" if run.oscillatory else "strain"
+            d["reversible"] = bool(self._msd.reversible) if run.oscillatory else None
+            d["diffusivity"] = _f(self._msd.diffusivity)
+        d["warnings"] = list(self._warnings) + list(run.meta.get("warnings", []))
+        return d
+
+    def _overlap_from_log(self) -> float | None:
+        """Mean overlap from the stress log (contact-weighted over the window), as a fallback."""
+        s = self._run.stress
+        if "mean_overlap" not in s or "n_contacts" not in s:
+            return None
+        rh = self._rheology
+        if isinstance(rh, SteadyShearRheology):
+            sel = slice(rh.start, None)
+        else:
+            sel = s["t"] >= rh.window_start_time
+        w = s["n_contacts"][sel]
+        return _f((s["mean_overlap"][sel] * w).sum() / w.sum()) if w.sum() > 0 else 0.0
+
+    def format(self) -> str:
+        """Readable multi-line summary."""
+        d = self.to_dict()
+
+        def pm(v, e, fmt="{:.4g}"):
+            if v is None:
+                return "n/a"
+            return fmt.format(v) + ("" if e is None else " ± " + fmt.format(e))
+
+        lines = [f"run: {d['path']}", f"flow: {d['flow']}  N = {d['n_particles']}  phi = {d['volume_fraction']}"]
+        if d["flow"] == "oscillatory":
+            lines.append(f"gamma0 = {d['strain_amplitude']:g}  omega = {d['angular_frequency']:g}  "
+                         f"whole cycles: {d['n_cycles']}  (gamma_tot = {4 * d['strain_amplitude'] * d['n_cycles']:g})")
+            lines.append(f"plateau over the last {d['window_cycles']} cycles:")
+            lines.append(f"  eta'   = {pm(d['eta_prime'], d['eta_prime_err'])}")
+            lines.append(f"  eta''  = {pm(d['eta_double_prime'], d['eta_double_prime_err'])}")
+            lines.append(f"  |eta*| = {pm(d['eta_star'], d['eta_star_err'])}")
+            lines.append(f"  I3/I1  = {pm(d['i3_i1'], d['i3_i1_err'])}")
+        else:
+            lines.append(f"strain: {d['strain']:.4g}  transient discarded: {d['discarded_strain']:.4g}")
+            lines.append(f"  eta_r = {pm(d['eta_r'], d['eta_r_err'])}")
+            lines.append(f"  N1/(mu gd) = {pm(d['n1'], d['n1_err'])}   N2/(mu gd) = {pm(d['n2'], d['n2_err'])}   "
+                         f"Pi/(mu gd) = {pm(d['pressure'], d['pressure_err'])}")
+        lines.append(f"steady: {'yes' if d['steady'] else 'NO (significant drift)'}")
+        what = "eta'" if d["flow"] == "oscillatory" else "eta_r"
+        lines.append(f"stress budget (share of {what}):")
+        for c, sh in d["budget"].items():
+            v = d["budget_values"][c]
+            lines.append(f"  {c:<20s} {pm(v['value'], v['err']):>24s}   "
+                         f"{'n/a' if sh is None else f'{100 * sh:6.1f} %'}")
+        if d.get("sr_repl") is not None:
+            lines.append(f"Sr_repl = {d['sr_repl']:.4g}")
+        if d.get("sr_attr") is not None:
+            lines.append(f"Sr_attr = {d['sr_attr']:.4g}  (F_a = {d['adhesive_force']:.4g})")
+        if d.get("median_gap") is not None:
+            lines.append(f"microstructure ({d['n_frames_used']} frames):")
+            lines.append(f"  median gap <h> = {d['median_gap']:.4g} a   pairs/frame = {d['pairs_per_frame']:.1f}")
+            lines.append(f"  mean overlap = {d['mean_overlap']:.3g} a   contact number Z = {d['contact_number']:.3g}")
+            fab = d["fabric"]
+            if fab[0][1] is not None:
+                lines.append(f"  fabric <nn>: xx {fab[0][0]:.4f} yy {fab[1][1]:.4f} zz {fab[2][2]:.4f} "
+                             f"xy {fab[0][1]:+.4f}")
+            if d.get("fabric_xy_zero_strain") is not None:
+                lines.append(f"  <nn>_xy at zero strain = {pm(d['fabric_xy_zero_strain'], d['fabric_xy_zero_strain_err'])}")
+            lines.append(f"  hydroclusters: largest = {100 * d['largest_cluster_fraction']:.1f} % of N, "
+                         f"{d['n_clusters']} clusters in the last frame, "
+                         f"spanning in {100 * d['spanning_fraction']:.0f} % of frames")
+        elif d.get("mean_overlap") is not None:
+            lines.append(f"mean overlap (stress log) = {d['mean_overlap']:.3g} a")
+        if d.get("msd_one_lag") is not None:
+            unit = d["msd_lag_unit"]
+            rev = "" if d.get("reversible") is None else ("  -> reversible" if d["reversible"] else "  -> irreversible")
+            lines.append(f"  MSD per {unit} = {d['msd_one_lag']:.3g} a^2{rev}")
+        for w in d["warnings"]:
+            lines.append(f"warning: {w}")
+        return "\n".join(lines)
+
+
+def analyze_run(path: str | Path | RunDir, **settings: Any) -> RunAnalysis:
+    """Analyse a run directory; ``settings`` are those of :class:`RunAnalysis`."""
+    return RunAnalysis(**settings).compute(path)

@@ -1,0 +1,295 @@
+"""Run configuration: TOML file -> validated, fully resolved configuration.
+
+Every key is declared once in :data:`SCHEMA` with its type, default, allowed range,
+unit and meaning; :func:`load_config` (file) and :func:`resolve_config` (dict) fill in
+defaults, reject unknown keys and out-of-range values with a message naming the key
+and the allowed range, and check the cross-key rules, all before any work starts.
+
+Units are code units: length = small-particle radius a, viscosity mu_f = 1, time in
+the unit of the shear rate / frequency given.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or out of range."""
+
+
+@dataclass(frozen=True)
+class Field:
+    """One configuration key.
+
+    Args:
+        kind: ``"int"``, ``"float"``, ``"str"`` or ``"bool"``.
+        default: value when absent; ``REQUIRED`` when it must be given; ``None`` for optional.
+        lo, hi: allowed range; ``lo_open``/``hi_open`` make the bound exclusive.
+        choices: allowed strings.
+        doc: meaning and unit.
+    """
+
+    kind: str
+    default: Any
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple[str, ...] | None = None
+
+    def describe_range(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(f'"{c}"' for c in self.choices)
+        if self.lo is None and self.hi is None:
+            return f"a {self.kind}"
+        left = "(" if self.lo_open else "["
+        right = ")" if self.hi_open else "]"
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        return f"a {self.kind} in {left}{lo}, {hi}{right}"
+
+
+REQUIRED = object()
+
+#: Sections that are switched on by being present in the file.
+OPTIONAL_SECTIONS = ("repulsion", "attraction")
+
+SCHEMA: dict[str, dict[str, Field]] = {
+    "system": {
+        "n_particles": Field("int", 500, "number of spheres", 2, 10_000_000),
+        "volume_fraction": Field("float", 0.40, "solid volume fraction phi (random packing: below 0.64)",
+                                 0.0, 0.64, lo_open=True, hi_open=True),
+        "size_ratio": Field("float", 1.0, "large/small radius ratio (1 = monodisperse)", 1.0, 10.0),
+        "large_volume_share": Field("float", 0.5, "share of the solid volume in large spheres", 0.0, 1.0),
+        "seed": Field("int", 1, "random seed of the initial packing", 0, 2**63 - 1),
+        "configuration": Field("str", None, "optional initial configuration file (LF_DEM/HLGD text format); "
+                                            "N, phi, radii and box then come from the file"),
+        "configuration_axes": Field("str", "yzx", "which file axes become rheodem's (x, y, z): \"yzx\" maps "
+                                                  "the authors' flow y / gradient z to flow x / gradient y",
+                                    choices=("xyz", "xzy", "yxz", "yzx", "zxy", "zyx")),
+    },
+    "flow": {
+        "type": Field("str", "steady", "flow protocol", choices=("steady", "oscillatory")),
+        "shear_rate": Field("float", 0.01, "steady shear rate gamma_dot [1/time]", 0.0, None, lo_open=True),
+        "strain": Field("float", 10.0, "total strain of a steady run", 0.0, None, lo_open=True),
+        "strain_amplitude": Field("float", REQUIRED, "oscillation strain amplitude gamma0 (oscillatory)",
+                                  0.0, 100.0, lo_open=True),
+        "angular_frequency": Field("float", REQUIRED, "oscillation angular frequency omega [rad/time]",
+                                   0.0, None, lo_open=True),
+        "cycles": Field("float", 20.0, "number of oscillation cycles", 0.0, 1e9, lo_open=True),
+        "zero_velocity_plane": Field("str", "center", "height where the undisturbed flow vanishes "
+                                                      "(\"center\" as the authors, or \"bottom\")",
+                                     choices=("center", "bottom")),
+    },
+    "lubrication": {
+        "inner_cutoff": Field("float", 0.001, "inner gap cutoff h_in [a_min]", 0.0, 0.1, lo_open=True),
+        "outer_cutoff": Field("float", 0.2, "outer gap cutoff h_out [a_min]", 0.0, 2.0, lo_open=True),
+    },
+    "contact": {
+        "kn": Field("float", 1.0e4, "normal spring constant k_n [force/length]", 0.0, None, lo_open=True),
+        "kt": Field("float", None, "tangential spring constant k_t [force/length] (default 2/7 k_n)", 0.0, None),
+        "friction": Field("float", 0.5, "Coulomb friction coefficient mu_c", 0.0, 10.0),
+        "critical_load": Field("float", 0.0, "critical load F_CL [force] (0: always frictional)", 0.0, None),
+        "normal_damping": Field("float", 0.0, "normal dashpot gamma_n [force time/length]", 0.0, None),
+    },
+    "repulsion": {
+        "force": Field("float", None, "repulsive force scale F_r [force]", 0.0, None, lo_open=True),
+        "sr": Field("float", None, "relative shear rate Sr_repl = b gamma_dot_ref / F_r (sets F_r)",
+                    0.0, None, lo_open=True),
+        "debye_length": Field("float", 0.05, "Debye length 1/kappa [a]", 0.0, 10.0, lo_open=True),
+        "cutoff": Field("float", 0.2, "largest gap with repulsion [a]", 0.0, 2.0, lo_open=True),
+    },
+    "attraction": {
+        "hamaker": Field("float", REQUIRED, "Hamaker constant A [force length]", 0.0, None, lo_open=True),
+        "epsilon": Field("float", 0.1, "regularisation eps / abar", 0.0, 10.0, lo_open=True),
+        "cutoff": Field("float", 0.2, "largest gap with attraction [a]", 0.0, 2.0, lo_open=True),
+    },
+    "integrator": {
+        "type": Field("str", "inertial", "time integrator", choices=("inertial",)),
+        "dt": Field("float", 2.0e-4, "time step [time] (inertial: bounded by the lubrication relaxation time)",
+                    0.0, 1.0, lo_open=True),
+        "density": Field("float", 1.0, "particle density rho [mu_f time / a^2] (inertial)", 0.0, None, lo_open=True),
+    },
+    "neighbors": {
+        "skin": Field("float", 0.3, "Verlet skin [a]", 0.0, 5.0, lo_open=True),
+    },
+    "output": {
+        "stress_samples_per_unit_strain": Field("int", 100, "stress rows per unit strain (steady)", 1, 10_000_000),
+        "stress_samples_per_cycle": Field("int", 100, "stress rows per cycle (oscillatory)", 4, 10_000_000),
+        "frames_per_unit_strain": Field("float", 1.0, "trajectory frames per unit strain (steady; 0 = none)",
+                                        0.0, 1e6),
+        "frames_per_cycle": Field("int", 0, "trajectory frames per cycle besides the one at each cycle "
+                                            "start (oscillatory)", 0, 100_000),
+        "checkpoint_interval": Field("float", 60.0, "wall-clock seconds between checkpoints", 0.0, None,
+                                     lo_open=True),
+    },
+    "groups": {
+        "sr_prefactor": Field("float", 1.0e-3, "c in b = 6 pi mu a^2 c of the relative shear rates",
+                              0.0, None, lo_open=True),
+    },
+}
+
+
+def _check_value(section: str, key: str, field: Field, value: Any) -> Any:
+    where = f"[{section}] {key}"
+    if field.kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ConfigError(f"{where}: must be {field.describe_range()}, got {value!r}")
+    elif field.kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: must be {field.describe_range()}, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: must be {field.describe_range()}, got {value!r}")
+    elif field.kind == "str":
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: must be {field.describe_range()}, got {value!r}")
+        if field.choices and value not in field.choices:
+            raise ConfigError(f"{where}: must be {field.describe_range()}, got {value!r}")
+        return value
+    if field.lo is not None and (value < field.lo or (field.lo_open and value == field.lo)):
+        raise ConfigError(f"{where}: must be {field.describe_range()}, got {value!r}")
+    if field.hi is not None and (value > field.hi or (field.hi_open and value == field.hi)):
+        raise ConfigError(f"{where}: must be {field.describe_range()}, got {value!r}")
+    return value
+
+
+def _unknown(kind: str, name: str, allowed: list[str]) -> ConfigError:
+    lowered = {a.lower(): a for a in allowed}
+    hint = [lowered[h] for h in difflib.get_close_matches(name.lower(), list(lowered), n=1)]
+    extra = f" (did you mean '{hint[0]}'?)" if hint else ""
+    return ConfigError(f"unknown {kind} '{name}'{extra}; allowed: {', '.join(allowed)}")
+
+
+def resolve_config(raw: dict[str, Any], base_dir: Path | None = None) -> dict[str, Any]:
+    """Validate a raw nested dict and return the fully resolved configuration.
+
+    Optional sections (``repulsion``, ``attraction``) stay absent when not given;
+    every other section is filled with its defaults.
+    """
+    if not isinstance(raw, dict):
+        raise ConfigError("configuration must be a table of sections")
+    out: dict[str, Any] = {}
+    for section in raw:
+        if section not in SCHEMA:
+            raise _unknown("section", section, list(SCHEMA))
+        if not isinstance(raw[section], dict):
+            raise ConfigError(f"[{section}] must be a table, got {raw[section]!r}")
+    flow_type = raw.get("flow", {}).get("type", SCHEMA["flow"]["type"].default)
+    for section, fields in SCHEMA.items():
+        if section in OPTIONAL_SECTIONS and section not in raw:
+            continue
+        given = raw.get(section, {})
+        for key in given:
+            if key not in fields:
+                raise _unknown(f"key in [{section}]", key, list(fields))
+        resolved: dict[str, Any] = {}
+        for key, field in fields.items():
+            if key in given:
+                resolved[key] = _check_value(section, key, field, given[key])
+            elif field.default is REQUIRED:
+                needed = section != "flow" or flow_type == "oscillatory"
+                if needed:
+                    why = ' for type = "oscillatory"' if section == "flow" else ""
+                    raise ConfigError(f"[{section}] {key}: required{why} ({field.doc}; "
+                                      f"{field.describe_range()})")
+                resolved[key] = None
+            else:
+                resolved[key] = field.default
+        out[section] = resolved
+    _cross_checks(out, raw, base_dir)
+    return out
+
+
+def _cross_checks(cfg: dict[str, Any], raw: dict[str, Any], base_dir: Path | None) -> None:
+    sysc = cfg["system"]
+    if sysc["configuration"] is not None:
+        path = Path(sysc["configuration"])
+        if not path.is_absolute() and base_dir is not None:
+            path = (base_dir / path).resolve()
+        if not path.is_file():
+            raise ConfigError(f"[system] configuration: file not found: {path}")
+        sysc["configuration"] = str(path)
+        for key in ("n_particles", "volume_fraction", "size_ratio", "large_volume_share"):
+            if key in raw.get("system", {}):
+                raise ConfigError(f"[system] {key}: not allowed together with 'configuration' "
+                                  "(N, phi, radii and box come from the file)")
+    elif sysc["volume_fraction"] > 0.60:
+        raise ConfigError("[system] volume_fraction: random packings are generated up to 0.60 "
+                          f"(allowed range (0, 0.60] without a configuration file), got {sysc['volume_fraction']}")
+    lub = cfg["lubrication"]
+    if lub["inner_cutoff"] >= lub["outer_cutoff"]:
+        raise ConfigError(f"[lubrication] inner_cutoff ({lub['inner_cutoff']}) must be smaller than "
+                          f"outer_cutoff ({lub['outer_cutoff']})")
+    con = cfg["contact"]
+    if con["kt"] is None:
+        con["kt"] = con["kn"] * 2.0 / 7.0
+    flow = cfg["flow"]
+    given_flow = raw.get("flow", {})
+    if flow["type"] == "steady":
+        for key in ("strain_amplitude", "angular_frequency", "cycles"):
+            if key in given_flow:
+                raise ConfigError(f'[flow] {key}: only for type = "oscillatory" (this flow is "steady")')
+        flow["strain_amplitude"] = flow["angular_frequency"] = flow["cycles"] = None
+    else:
+        for key in ("shear_rate", "strain"):
+            if key in given_flow:
+                raise ConfigError(f'[flow] {key}: only for type = "steady" (this flow is "oscillatory"; '
+                                  "give strain_amplitude, angular_frequency, cycles)")
+        flow["shear_rate"] = flow["strain"] = None
+    if "repulsion" in cfg:
+        rep = cfg["repulsion"]
+        if (rep["force"] is None) == (rep["sr"] is None):
+            raise ConfigError("[repulsion]: give exactly one of 'force' (F_r > 0) or 'sr' (Sr_repl > 0)")
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read and validate a TOML configuration file (relative paths resolve next to it)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"configuration file not found: {path}")
+    try:
+        with path.open("rb") as fh:
+            raw = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    return resolve_config(raw, base_dir=path.resolve().parent)
+
+
+def reference_rate(cfg: dict[str, Any]) -> float:
+    """The rate that sets the force scales: gamma_dot (steady) or gamma0 * omega (oscillatory)."""
+    flow = cfg["flow"]
+    if flow["type"] == "steady":
+        return float(flow["shear_rate"])
+    return float(flow["strain_amplitude"] * flow["angular_frequency"])
+
+
+def repulsion_force(cfg: dict[str, Any]) -> float:
+    """F_r [force]: given, or from Sr_repl = b gamma_dot_ref / F_r, b = 6 pi mu a^2 c (0 if off)."""
+    rep = cfg.get("repulsion")
+    if rep is None:
+        return 0.0
+    if rep["force"] is not None:
+        return float(rep["force"])
+    b = 6.0 * math.pi * cfg["groups"]["sr_prefactor"]
+    return b * reference_rate(cfg) / rep["sr"]
+
+
+def with_overrides(cfg: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """Copy of a raw config dict with dotted-key overrides (``{"flow.cycles": 5}``)."""
+    out = copy.deepcopy(cfg)
+    for dotted, value in overrides.items():
+        section, _, key = dotted.partition(".")
+        out.setdefault(section, {})[key] = value
+    return out

@@ -1,0 +1,23 @@
+"""Electrostatic (screened) repulsion.
+
+For ``h <= cutoff`` (default 0.2 a), force on i by j:
+
+    F = -F_r exp(-kappa max(h, 0)) (abar / a_1) n,   abar = 2 a_i a_j / (a_i + a_j)
+
+saturating at contact (h set to 0 on overlap). Debye length ``1/kappa`` = 0.05 a by
+default; ``a_1`` = 1 is the small radius (the length unit). ``F_r`` follows from the
+relative shear rate Sr_repl = b gamma_dot_ref / F_r with b = 6 pi mu a^2 c (c = 1e-3).
+Stresslet ``F r``. Units: F_r [mu_f a^2 / time].
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True, inline="always")
+def repulsion_magnitude(h, abar, f_r, kappa):
+    """Signed magnitude along n of the repulsive force on i (negative: pushes i from j)."""
+    he = h if h > 0.0 else 0.0
+    return -f_r * np.exp(-kappa * he) * abar

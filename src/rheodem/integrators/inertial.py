@@ -1,0 +1,177 @@
+"""Inertial integrator: the modified velocity-Verlet scheme of the authors' code.
+
+One step from t to t+ = t + dt (the same for rotation):
+
+    x+ = x + dt v + dt^2/2 a          (positions; the Lees–Edwards offset is that of t+)
+    v* = v + dt/2 a
+    a+ = F(x+, v*, w*, t+) / m        (forces with the current offset, rate gamma_dot(t+))
+    v+ = v + dt/2 (a + a+)
+    commit the contact history of this evaluation; wrap x+ into the box, giving
+    particles that crossed y the Lees–Edwards velocity jump.
+
+A stress sample at a step uses the pair forces of that step's own evaluation
+(at x+ with v*). Whole chunks of steps run inside one compiled function; Python
+only sees chunk boundaries.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from rheodem.box import wrap_offset, wrap_positions
+from rheodem.flow import rate_at, strain_at
+from rheodem.forces.pairs import N_STATS, pair_forces
+from rheodem.forces.stokes import stokes_drag
+from rheodem.neighbors import build_pairs, list_is_stale
+
+#: Columns of a stress sample row (see docs/OUTPUTS.md).
+SAMPLE_HEAD = ("step", "t", "strain", "strain_total", "rate")
+N_HEAD = len(SAMPLE_HEAD)
+N_SAMPLE_COLS = N_HEAD + 6 * 9 + N_STATS
+
+
+@nb.njit(cache=True)
+def transfer_history(old_i, old_j, old_xi, old_fric, new_i, new_j):
+    """Carry each pair's contact history into a new sorted list (merge join)."""
+    p_new = new_i.shape[0]
+    xi = np.zeros((p_new, 3))
+    fric = np.zeros(p_new, np.int8)
+    a = 0
+    n_old = old_i.shape[0]
+    for b in range(p_new):
+        ib = new_i[b]
+        jb = new_j[b]
+        while a < n_old and (old_i[a] < ib or (old_i[a] == ib and old_j[a] < jb)):
+            a += 1
+        if a < n_old and old_i[a] == ib and old_j[a] == jb:
+            fric[b] = old_fric[a]
+            xi[b, 0] = old_xi[a, 0]
+            xi[b, 1] = old_xi[a, 1]
+            xi[b, 2] = old_xi[a, 2]
+    return xi, fric
+
+
+@nb.njit(cache=True)
+def evaluate(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi, fric, xi_new, fric_new,
+             lx, ly, lz, delta, rate, dt, y0, prm, force, torque, want_stress, stress, stats):
+    """Forces and torques of every interaction (Stokes drag + pairs)."""
+    stokes_drag(pos, vel, omg, radius, rate, y0, 1.0, force, torque)
+    pair_forces(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz,
+                delta, rate, dt, prm, force, torque, xi_new, fric_new, want_stress, stress, stats)
+
+
+@nb.njit(cache=True)
+def sample_row(row, step, t, strain, strain_total, rate, stress, stats, volume, phi):
+    """Fill one stress-sample row: head, 6 contributions x 9 components (/V), stats."""
+    row[0] = step
+    row[1] = t
+    row[2] = strain
+    row[3] = strain_total
+    row[4] = rate
+    stress[0, :, :] = 0.0
+    stress[0, 0, 1] = rate * (1.0 + 2.5 * phi) * volume  # 2 mu E_inf (1 + 2.5 phi), mu = 1
+    stress[0, 1, 0] = stress[0, 0, 1]
+    c = 5
+    for s in range(6):
+        for m in range(3):
+            for n in range(3):
+                row[c] = stress[s, m, n] / volume
+                c += 1
+    for s in range(stats.shape[0]):
+        row[c] = stats[s]
+        c += 1
+
+
+@nb.njit(cache=True)
+def advance_inertial(pos, vel, omg, acc, bet, unwrapped, radius, species, inv_mass, inv_inertia,
+                     coef, prm, pair_i, pair_j, xi, fric, nonaffine, max_na, travel, strain_total,
+                     lx, ly, lz, y0, phi, flow_code, flow_amp, flow_omega, dt, step, n_steps,
+                     sample_every, reach, skin, samples):
+    """Advance ``n_steps`` steps from ``step``; write stress samples into ``samples``.
+
+    Returns ``(pair_i, pair_j, xi, fric, max_na, travel, strain_total, n_samples, n_rebuilds)``
+    (the list arrays are new objects when the list was rebuilt).
+    """
+    n = pos.shape[0]
+    volume = lx * ly * lz
+    amax = 0.0
+    for i in range(n):
+        if radius[i] > amax:
+            amax = radius[i]
+    rc_max = 2.0 * amax + reach
+    force = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    stress = np.zeros((6, 3, 3))
+    stats = np.zeros(N_STATS)
+    xi_new = np.zeros_like(xi)
+    fric_new = np.zeros_like(fric)
+    n_samples = 0
+    n_rebuilds = 0
+    half_dt = 0.5 * dt
+    half_dt2 = 0.5 * dt * dt
+    for _ in range(n_steps):
+        t_old = step * dt
+        step += 1
+        t = step * dt
+        strain_old = strain_at(flow_code, flow_amp, flow_omega, t_old)
+        strain = strain_at(flow_code, flow_amp, flow_omega, t)
+        dgamma = strain - strain_old
+        rate = rate_at(flow_code, flow_amp, flow_omega, t)
+        delta = wrap_offset(strain * ly, lx)
+        # predictor: x+, v*, w*; non-affine displacement for the list-validity test
+        m2 = 0.0
+        for i in range(n):
+            yi = pos[i, 1]
+            for c in range(3):
+                d = dt * vel[i, c] + half_dt2 * acc[i, c]
+                pos[i, c] += d
+                unwrapped[i, c] += d
+                nonaffine[i, c] += d
+                vel[i, c] += half_dt * acc[i, c]  # vel now holds v*
+                omg[i, c] += half_dt * bet[i, c]  # omg now holds w*
+            nonaffine[i, 0] -= dgamma * (yi - y0)
+            s2 = nonaffine[i, 0] ** 2 + nonaffine[i, 1] ** 2 + nonaffine[i, 2] ** 2
+            if s2 > m2:
+                m2 = s2
+        m = np.sqrt(m2)
+        if m > max_na:
+            max_na = m
+        travel += abs(dgamma)
+        strain_total += abs(dgamma)
+        if list_is_stale(max_na, travel, rc_max, skin):
+            new_i, new_j = build_pairs(pos, radius, lx, ly, lz, delta, reach + skin)
+            xi, fric = transfer_history(pair_i, pair_j, xi, fric, new_i, new_j)
+            pair_i = new_i
+            pair_j = new_j
+            xi_new = np.zeros_like(xi)
+            fric_new = np.zeros_like(fric)
+            nonaffine[:, :] = 0.0
+            max_na = 0.0
+            travel = 0.0
+            n_rebuilds += 1
+        want = sample_every > 0 and step % sample_every == 0
+        if want:
+            stress[:, :, :] = 0.0
+        evaluate(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi, fric, xi_new, fric_new,
+                 lx, ly, lz, delta, rate, dt, y0, prm, force, torque, want, stress, stats)
+        # corrector: v+ = v + dt/2 (a + a+) = v* + dt/2 a+
+        for i in range(n):
+            for c in range(3):
+                a_new = force[i, c] * inv_mass[i]
+                b_new = torque[i, c] * inv_inertia[i]
+                vel[i, c] += half_dt * a_new
+                omg[i, c] += half_dt * b_new
+                acc[i, c] = a_new
+                bet[i, c] = b_new
+        # commit the contact history of this step's evaluation
+        for p in range(xi.shape[0]):
+            xi[p, 0] = xi_new[p, 0]
+            xi[p, 1] = xi_new[p, 1]
+            xi[p, 2] = xi_new[p, 2]
+            fric[p] = fric_new[p]
+        wrap_positions(pos, vel, lx, ly, lz, delta, rate * ly)
+        if want:
+            sample_row(samples[n_samples], step, t, strain, strain_total, rate, stress, stats, volume, phi)
+            n_samples += 1
+    return pair_i, pair_j, xi, fric, max_na, travel, strain_total, n_samples, n_rebuilds

@@ -1,0 +1,1 @@
+"""Observers: what leaves the time loop (stress log, trajectory, progress, run metadata)."""

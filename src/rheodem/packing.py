@@ -1,0 +1,180 @@
+"""Initial configurations: random non-overlapping packings and the LF_DEM/HLGD file format.
+
+Random packings: spheres are placed uniformly at random in the cubic box of the
+requested volume fraction, then overlaps are removed by repeated pairwise
+pushes (each overlapping pair is moved apart along its normal, shared in
+proportion to the other sphere's volume) on a Verlet list, until no pair
+overlaps. Below random close packing (~0.64) this converges fast; it is
+reproducible from the seed.
+
+File format (as the seed files published with the authors' code): two ``#``
+header lines, the second ``# np1 np2 phi Lx Ly Lz phi1 phi2 disp``, then one line
+``x y z radius`` per sphere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numba as nb
+import numpy as np
+
+from rheodem.box import Box, minimum_image
+from rheodem.neighbors import build_pairs
+
+
+@dataclass
+class Packing:
+    """Positions [a] in ``[0, L)^3``, radii [a] and the box."""
+
+    positions: np.ndarray
+    radii: np.ndarray
+    box: Box
+    source: str
+
+    @property
+    def volume_fraction(self) -> float:
+        return float((4.0 / 3.0) * np.pi * np.sum(self.radii**3) / self.box.volume)
+
+
+def bidisperse_counts(n: int, size_ratio: float, large_volume_share: float) -> tuple[int, int]:
+    """Numbers of small and large spheres (radii 1 and ``size_ratio``) for a volume share."""
+    if size_ratio == 1.0:
+        return n, 0
+    s = large_volume_share
+    n_large = int(np.floor(n * s / (size_ratio**3 * (1.0 - s) + s) + 0.5))
+    return n - n_large, n_large
+
+
+@nb.njit(cache=True)
+def _push_apart(pos, radius, pi, pj, lx, ly, lz, target_gap):
+    """One Jacobi sweep of overlap removal; returns the largest overlap found."""
+    n = pos.shape[0]
+    disp = np.zeros((n, 3))
+    worst = 0.0
+    for p in range(pi.shape[0]):
+        i = pi[p]
+        j = pj[p]
+        dx, dy, dz, k = minimum_image(pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1],
+                                      pos[j, 2] - pos[i, 2], lx, ly, lz, 0.0)
+        d = np.sqrt(dx * dx + dy * dy + dz * dz)
+        ov = radius[i] + radius[j] + target_gap - d
+        if ov > 0.0:
+            if ov - target_gap > worst:
+                worst = ov - target_gap
+            if d < 1e-12:  # coincident centres: push along x
+                dx, dy, dz, d = 1.0, 0.0, 0.0, 1.0
+            vi = radius[i] ** 3
+            vj = radius[j] ** 3
+            wi = vj / (vi + vj)
+            wj = vi / (vi + vj)
+            s = 0.5 * ov / d  # half the overlap: Jacobi sweeps overshoot otherwise
+            disp[i, 0] -= wi * s * dx
+            disp[i, 1] -= wi * s * dy
+            disp[i, 2] -= wi * s * dz
+            disp[j, 0] += wj * s * dx
+            disp[j, 1] += wj * s * dy
+            disp[j, 2] += wj * s * dz
+    maxd = 0.0
+    for i in range(n):
+        for c in range(3):
+            pos[i, c] += disp[i, c]
+        m = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
+        if m > maxd:
+            maxd = m
+    for i in range(n):
+        pos[i, 0] -= lx * np.floor(pos[i, 0] / lx)
+        pos[i, 1] -= ly * np.floor(pos[i, 1] / ly)
+        pos[i, 2] -= lz * np.floor(pos[i, 2] / lz)
+    return worst, np.sqrt(maxd)
+
+
+def random_packing(n: int, volume_fraction: float, size_ratio: float = 1.0,
+                   large_volume_share: float = 0.5, seed: int = 1,
+                   max_sweeps: int = 20000) -> Packing:
+    """Random non-overlapping mono- or bidisperse packing in a cubic box.
+
+    Args:
+        n: number of spheres.
+        volume_fraction: phi (up to about 0.6).
+        size_ratio: large/small radius ratio (small radius 1).
+        large_volume_share: share of the solid volume in large spheres.
+        seed: random seed; the same seed gives the same packing.
+    """
+    n_small, n_large = bidisperse_counts(n, size_ratio, large_volume_share)
+    radii = np.concatenate([np.ones(n_small), np.full(n_large, float(size_ratio))])
+    vol = (4.0 / 3.0) * np.pi * np.sum(radii**3)
+    length = (vol / volume_fraction) ** (1.0 / 3.0)
+    box = Box(length, length, length)
+    if 2.0 * (2.0 * radii.max()) > length:
+        raise ValueError(f"system: box edge {length:.3g} too small for spheres of radius {radii.max()} "
+                         "(increase n_particles)")
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0.0, length, size=(n, 3))
+    rng.shuffle(radii)  # mix species so that index order carries no size information
+    # a tiny target gap keeps pairs strictly apart after rounding
+    target_gap = 1e-6
+    skin = 0.25
+    sweeps = 0
+    while sweeps < max_sweeps:
+        pi, pj = build_pairs(pos, radii, length, length, length, 0.0, skin)
+        moved = 0.0
+        for _ in range(50):
+            worst, step = _push_apart(pos, radii, pi, pj, length, length, length, target_gap)
+            sweeps += 1
+            moved += step
+            if worst <= 0.0 or moved > 0.5 * skin:
+                break
+        if worst <= 0.0 and moved <= 0.5 * skin:
+            # confirm with a fresh list
+            pi, pj = build_pairs(pos, radii, length, length, length, 0.0, 0.0)
+            if len(pi) == 0:
+                return Packing(pos, radii, box, f"random packing (seed {seed}, {sweeps} sweeps)")
+    raise RuntimeError(f"random_packing: overlaps remain after {max_sweeps} sweeps at phi = {volume_fraction}")
+
+
+def read_configuration(path: str | Path, axes: str = "yzx") -> Packing:
+    """Read an LF_DEM/HLGD text configuration.
+
+    Args:
+        path: the file.
+        axes: which file axes become rheodem's (x, y, z); ``"yzx"`` (default) takes
+            new x = old y, new y = old z, new z = old x, mapping the authors' flow y /
+            gradient z onto rheodem's flow x / gradient y.
+
+    Lengths are rescaled so that the smallest radius is 1 (the length unit).
+    """
+    path = Path(path)
+    perm = ["xyz".index(c) for c in axes]
+    with path.open() as fh:
+        first = fh.readline()
+        second = fh.readline()
+    if not first.startswith("#") or not second.startswith("#"):
+        raise ValueError(f"{path}: expected two '#' header lines")
+    fields = second[1:].split()
+    try:
+        np1, np2 = int(float(fields[0])), int(float(fields[1]))
+        lengths = np.array([float(fields[3]), float(fields[4]), float(fields[5])])
+    except (IndexError, ValueError) as exc:
+        raise ValueError(f"{path}: header line 2 must be '# np1 np2 phi Lx Ly Lz ...'") from exc
+    try:
+        data = np.loadtxt(path, comments="#", ndmin=2)
+    except ValueError as exc:
+        raise ValueError(f"{path}: particle lines must be 'x y z radius': {exc}") from exc
+    if data.shape[1] < 4:
+        raise ValueError(f"{path}: particle lines must have 4 columns 'x y z radius'")
+    if data.shape[0] != np1 + np2:
+        raise ValueError(f"{path}: header says {np1 + np2} particles, file has {data.shape[0]}")
+    pos = data[:, :3][:, perm].copy()
+    radii = data[:, 3].copy()
+    lengths = lengths[perm]
+    unit = radii.min()
+    if unit <= 0:
+        raise ValueError(f"{path}: radii must be positive")
+    pos /= unit
+    radii /= unit
+    lengths = lengths / unit
+    box = Box(*lengths)
+    pos -= lengths * np.floor(pos / lengths)
+    return Packing(pos, radii, box, f"file {path} (axes {axes})")
