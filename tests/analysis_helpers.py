@@ -209,9 +209,13 @@ def write_run(path: Path, spec: RunSpec, cols: dict[str, np.ndarray],
     """Write run.json, stress.csv (and trajectory.gsd when frames are given) into ``path``."""
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
+    meta = run_json(spec)
     if frames:
-        spec.n_particles = int(np.asarray(frames[0].positions).shape[0])
-    (path / "run.json").write_text(json.dumps(run_json(spec), indent=1))
+        radii = np.asarray(frames[0].radii, dtype=np.float64)
+        species, counts = np.unique(radii, return_counts=True)
+        meta["system"].update(n_particles=int(radii.size), radii_species=species.tolist(),
+                              n_per_species=counts.tolist())
+    (path / "run.json").write_text(json.dumps(meta, indent=1))
     write_stress_csv(path / "stress.csv", cols)
     if frames:
         write_gsd(path / "trajectory.gsd", Box(*spec.box), frames)

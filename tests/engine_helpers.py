@@ -15,5 +15,8 @@ def small_config(**sections) -> dict:
                    "checkpoint_interval": 1e9},
     }
     for name, values in sections.items():
-        raw.setdefault(name, {}).update(values)
+        if name == "flow" and values.get("type") == "oscillatory":
+            raw["flow"] = dict(values)
+        else:
+            raw.setdefault(name, {}).update(values)
     return resolve_config(raw)

@@ -30,8 +30,10 @@ Model (all numbers are the module constants below):
   ``N1 = −N1_COEFF γ̇`` with ``N1_COEFF`` = 2.4 Pa·s plus 0.3 Pa noise, at 25 rates
   from 0.05 to 200 s⁻¹.
 * simulation sweep table (``sweep_synthetic.csv``, a stand-in for a sweep of
-  rheodem runs): SS ``η_R = 6.5`` at Sr_attr from 10⁻³ to 10, OS
-  ``η*_R = 3.0 Sr_attr^(−0.2)`` for Sr_attr from 10⁻³ to 1, both with 2 % noise.
+  rheodem runs, also synthetic): SS ``η_R = SIM_ETA_SS`` = 6.5 at 9 Sr_attr from
+  10⁻³ to 10; OS ``η*_R = SIM_ETA_SS · min(Sr_attr, 1)^SIM_SLOPE``, ``SIM_SLOPE``
+  = −0.2 (thinning up to Sr_crit = 1, Newtonian above) at 13 Sr_attr from 10⁻³ to
+  10; both with ``SIM_NOISE`` = 2 % noise; extra columns and empty cells included.
 
 Layouts: most tests use the canonical header ``time [s],angular_frequency [rad/s],
 strain_amplitude [%],storage_modulus [Pa],loss_modulus [Pa]``; the γ0 = 2 % tests
@@ -70,6 +72,9 @@ SCATTER = 0.03
 ETA_SS = 8.0
 N_POINTS = 200
 N1_COEFF = 2.4  # [Pa s]
+SIM_ETA_SS = 6.5
+SIM_SLOPE = -0.2
+SIM_NOISE = 0.02
 
 GAMMA0S = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0)  # [-]
 OMEGAS = (5.0, 50.0, 200.0)  # [rad/s]
@@ -183,14 +188,16 @@ def sweep_table(rng: np.random.Generator) -> list[dict[str, str]]:
     rows: list[dict[str, str]] = []
     for i, sr in enumerate(np.logspace(-3, 1, 9)):
         rows.append({"case": f"ss{i:02d}", "flow": "steady", "gamma0": "", "omega": "",
-                     "eta_r": _fmt(6.5 * (1 + rng.normal(0, 0.02))), "eta_r_err": "0.13",
+                     "eta_r": _fmt(SIM_ETA_SS * (1 + rng.normal(0, SIM_NOISE))),
+                     "eta_r_err": _fmt(SIM_NOISE * SIM_ETA_SS),
                      "eta_star": "", "eta_star_err": "", "sr_attr": _fmt(sr), "sr_repl": "",
                      "note": "synthetic"})
-    for i, sr in enumerate(np.logspace(-3, 0, 10)):
+    for i, sr in enumerate(np.logspace(-3, 1, 13)):
+        eta = SIM_ETA_SS * min(sr, 1.0) ** SIM_SLOPE  # thinning below Sr_crit = 1, Newtonian above
         rows.append({"case": f"os{i:02d}", "flow": "oscillatory", "gamma0": "0.5", "omega": "0.1",
                      "eta_r": "", "eta_r_err": "",
-                     "eta_star": _fmt(3.0 * sr ** -0.2 * (1 + rng.normal(0, 0.02))),
-                     "eta_star_err": _fmt(0.02 * 3.0 * sr ** -0.2), "sr_attr": _fmt(sr), "sr_repl": "",
+                     "eta_star": _fmt(eta * (1 + rng.normal(0, SIM_NOISE))),
+                     "eta_star_err": _fmt(SIM_NOISE * eta), "sr_attr": _fmt(sr), "sr_repl": "",
                      "note": "synthetic"})
     return rows
 
@@ -226,7 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     (out / "sweep_synthetic.csv").write_text(text, encoding="utf-8")
     model = {k: globals()[k] for k in ("MU_S", "K", "SLOPE", "GAMMA0_C", "ETA_HIGH", "TAN_DELTA", "A0",
                                         "GAMMA_C", "GAMMA_TOT_END", "N_POINTS", "NOISE_REL", "NOISE_REL_2",
-                                        "NOISE_PHI", "SCATTER", "ETA_SS", "N1_COEFF", "SEED")}
+                                        "NOISE_PHI", "SCATTER", "ETA_SS", "N1_COEFF", "SIM_ETA_SS", "SIM_SLOPE",
+                                        "SIM_NOISE", "SEED")}
     (out / "truth.json").write_text(json.dumps({"synthetic": True, "model": model, "tests": truth}, indent=1) + "\n",
                                     encoding="utf-8")
     print(f"wrote synthetic data set to {out}")

@@ -117,6 +117,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "dt": Field("float", 2.0e-4, "time step [time] (inertial: bounded by the lubrication relaxation time)",
                     0.0, 1.0, lo_open=True),
         "density": Field("float", 1.0, "particle density rho [mu_f time / a^2] (inertial)", 0.0, None, lo_open=True),
+        "offset_lag": Field("bool", False, "evaluate forces with the previous step's Lees–Edwards offset, "
+                                           "a quirk of the authors' code kept for bit-level comparison "
+                                           "(MODEL.md: false)"),
     },
     "neighbors": {
         "skin": Field("float", 0.3, "Verlet skin [a]", 0.0, 5.0, lo_open=True),
@@ -152,6 +155,10 @@ def _check_value(section: str, key: str, field: Field, value: Any) -> Any:
         value = float(value)
         if not math.isfinite(value):
             raise ConfigError(f"{where}: must be {field.describe_range()}, got {value!r}")
+    elif field.kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: must be true or false, got {value!r}")
+        return value
     elif field.kind == "str":
         if not isinstance(value, str):
             raise ConfigError(f"{where}: must be {field.describe_range()}, got {value!r}")

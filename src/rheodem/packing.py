@@ -4,8 +4,9 @@ Random packings: spheres are placed uniformly at random in the cubic box of the
 requested volume fraction, then overlaps are removed by repeated pairwise
 pushes (each overlapping pair is moved apart along its normal, shared in
 proportion to the other sphere's volume) on a Verlet list, until no pair
-overlaps. Below random close packing (~0.64) this converges fast; it is
-reproducible from the seed.
+overlaps; a few hard-sphere Monte Carlo sweeps then remove the excess of
+touching pairs the pushes leave. Below random close packing (~0.64) this
+converges fast; it is reproducible from the seed.
 
 File format (as the seed files published with the authors' code): two ``#``
 header lines, the second ``# np1 np2 phi Lx Ly Lz phi1 phi2 disp``, then one line
@@ -90,9 +91,70 @@ def _push_apart(pos, radius, pi, pj, lx, ly, lz, target_gap):
     return worst, np.sqrt(maxd)
 
 
+@nb.njit(cache=True)
+def _hard_sphere_sweeps(pos, radius, lx, ly, lz, skin, steps, accept_draws):
+    """Metropolis sweeps of hard spheres (a move is accepted when it creates no overlap).
+
+    ``steps`` (sweeps, N, 3) are trial displacements; the list is rebuilt when any
+    sphere has moved more than half the skin. Returns the acceptance ratio.
+    """
+    n = pos.shape[0]
+    accepted = 0
+    tried = 0
+    ref = pos.copy()
+    pi, pj = build_pairs(pos, radius, lx, ly, lz, 0.0, skin)
+    # neighbour rows (both directions) from the half list
+    for sweep in range(steps.shape[0]):
+        deg = np.zeros(n + 1, np.int64)
+        for p in range(pi.shape[0]):
+            deg[pi[p] + 1] += 1
+            deg[pj[p] + 1] += 1
+        for i in range(n):
+            deg[i + 1] += deg[i]
+        nbr = np.empty(deg[n], np.int64)
+        fill = deg[:-1].copy()
+        for p in range(pi.shape[0]):
+            nbr[fill[pi[p]]] = pj[p]
+            fill[pi[p]] += 1
+            nbr[fill[pj[p]]] = pi[p]
+            fill[pj[p]] += 1
+        for i in range(n):
+            tried += 1
+            tx = pos[i, 0] + steps[sweep, i, 0]
+            ty = pos[i, 1] + steps[sweep, i, 1]
+            tz = pos[i, 2] + steps[sweep, i, 2]
+            # stay within half a skin of the reference so the list remains valid
+            ex = tx - ref[i, 0]
+            ey = ty - ref[i, 1]
+            ez = tz - ref[i, 2]
+            if ex * ex + ey * ey + ez * ez > 0.25 * skin * skin:
+                continue
+            ok = True
+            for m in range(deg[i], deg[i + 1]):
+                j = nbr[m]
+                dx, dy, dz, k = minimum_image(pos[j, 0] - tx, pos[j, 1] - ty, pos[j, 2] - tz, lx, ly, lz, 0.0)
+                rc = radius[i] + radius[j]
+                if dx * dx + dy * dy + dz * dz < rc * rc:
+                    ok = False
+                    break
+            if ok:
+                pos[i, 0] = tx
+                pos[i, 1] = ty
+                pos[i, 2] = tz
+                accepted += 1
+        # refresh the list and the reference once per sweep
+        for i in range(n):
+            pos[i, 0] -= lx * np.floor(pos[i, 0] / lx)
+            pos[i, 1] -= ly * np.floor(pos[i, 1] / ly)
+            pos[i, 2] -= lz * np.floor(pos[i, 2] / lz)
+        ref[:, :] = pos
+        pi, pj = build_pairs(pos, radius, lx, ly, lz, 0.0, skin)
+    return accepted / max(tried, 1)
+
+
 def random_packing(n: int, volume_fraction: float, size_ratio: float = 1.0,
                    large_volume_share: float = 0.5, seed: int = 1,
-                   max_sweeps: int = 20000) -> Packing:
+                   max_sweeps: int = 20000, mc_sweeps: int = 100) -> Packing:
     """Random non-overlapping mono- or bidisperse packing in a cubic box.
 
     Args:
@@ -101,6 +163,7 @@ def random_packing(n: int, volume_fraction: float, size_ratio: float = 1.0,
         size_ratio: large/small radius ratio (small radius 1).
         large_volume_share: share of the solid volume in large spheres.
         seed: random seed; the same seed gives the same packing.
+        mc_sweeps: hard-sphere Monte Carlo sweeps after the overlaps are gone.
     """
     n_small, n_large = bidisperse_counts(n, size_ratio, large_volume_share)
     radii = np.concatenate([np.ones(n_small), np.full(n_large, float(size_ratio))])
@@ -130,7 +193,18 @@ def random_packing(n: int, volume_fraction: float, size_ratio: float = 1.0,
             # confirm with a fresh list
             pi, pj = build_pairs(pos, radii, length, length, length, 0.0, 0.0)
             if len(pi) == 0:
-                return Packing(pos, radii, box, f"random packing (seed {seed}, {sweeps} sweeps)")
+                # hard-sphere Monte Carlo removes the excess of touching pairs the
+                # pushes leave behind (an equilibrium-like gap distribution)
+                step = 0.05
+                acc = 0.0
+                for _ in range(0, mc_sweeps, 10):  # blocks of 10 sweeps, step tuned to ~30-50 % acceptance
+                    trials = rng.uniform(-step, step, size=(10, n, 3))
+                    acc = _hard_sphere_sweeps(pos, radii, length, length, length, max(4.0 * step, 0.2),
+                                              trials, None)
+                    step = step * 1.5 if acc > 0.5 else (step / 1.5 if acc < 0.3 else step)
+                    step = min(step, 0.5)
+                return Packing(pos, radii, box, f"random packing (seed {seed}, {sweeps} push sweeps, "
+                                                f"{mc_sweeps} hard-sphere MC sweeps, last acceptance {acc:.2f})")
     raise RuntimeError(f"random_packing: overlaps remain after {max_sweeps} sweeps at phi = {volume_fraction}")
 
 

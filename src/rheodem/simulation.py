@@ -210,7 +210,7 @@ class Simulation:
         rate = self.flow.rate(t)
         evaluate(st.position, st.velocity, st.omega, self.radius, self.species, self.coef, st.pair_i, st.pair_j,
                  st.xi, st.frictional, np.zeros_like(st.xi), np.zeros_like(st.frictional),
-                 self.box.lx, self.box.ly, self.box.lz, self.box.offset(strain), rate, self.schedule.dt,
+                 self.box.lx, self.box.ly, self.box.lz, self.box.offset(strain), rate, rate, self.schedule.dt,
                  self.y0, self.prm, force, torque, True, stress, stats)
         st.acceleration[:] = force * self.inv_mass[:, None]
         st.angular_acceleration[:] = torque * self.inv_inertia[:, None]
@@ -228,7 +228,7 @@ class Simulation:
             st.pair_i, st.pair_j, st.xi, st.frictional, st.nonaffine, st.max_nonaffine, st.strain_travel,
             st.strain_total, self.box.lx, self.box.ly, self.box.lz, self.y0, self.phi,
             f.code, f.amplitude, f.omega, self.schedule.dt, st.step, n_steps,
-            self.schedule.sample_every, self.reach, self.skin, samples)
+            self.schedule.sample_every, self.reach, self.skin, self.cfg["integrator"]["offset_lag"], samples)
         (st.pair_i, st.pair_j, st.xi, st.frictional, st.max_nonaffine, st.strain_travel,
          st.strain_total, n_samples, n_rebuilds) = res
         st.step += n_steps

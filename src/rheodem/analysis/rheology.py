@@ -25,7 +25,7 @@ import numpy as np
 from rheodem.analysis.base import Compute, computed_property
 from rheodem.analysis.statistics import BlockAverage, Plateau, block_average, detect_transient, plateau
 
-__all__ = ["Share", "SteadyShearRheology", "OscillatoryShearRheology", "cycle_integrals"]
+__all__ = ["Share", "SteadyShearRheology", "OscillatoryShearRheology", "cycle_integrals", "summarize_run"]
 
 _CONTRIB = ("stokes", "lubrication", "contact_normal", "contact_tangential", "repulsion", "attraction")
 
@@ -422,3 +422,30 @@ class OscillatoryShearRheology(Compute):
         lo, hi = self._edges[m], self._edges[m + 1]
         sel = (self._t >= lo - 1e-12 * hi) & (self._t <= hi + 1e-12 * hi)
         return self._strain[sel], self._rate[sel], self._sxy[sel]
+
+
+def summarize_run(run_dir, window: int = 10) -> str:
+    """One-line rheology summary of a run directory from its stress log (no trajectory).
+
+    SS: ``eta_r`` with its block-averaged error after the automatic transient; OS:
+    ``eta'``, ``eta''`` and ``|eta*|`` over the last ``window`` cycles. Used by
+    ``rheodem run`` at the end of a run; problems (e.g. no whole cycle yet) are
+    reported in the returned text rather than raised.
+    """
+    from rheodem.analysis.rundir import RunDir, RunDirError
+
+    try:
+        run = RunDir(run_dir)
+        steady_txt = lambda ok: "steady" if ok else "NOT steady (drifting)"  # noqa: E731
+        if run.oscillatory:
+            o = OscillatoryShearRheology(run.strain_amplitude, run.angular_frequency, window=window)
+            o.compute(run.stress)
+            p1, p2, ps = o.eta_prime_plateau, o.eta_double_prime_plateau, o.eta_star_plateau
+            return (f"{run.path}: |eta*| = {ps.mean:.4g} ± {ps.err:.2g}, eta' = {p1.mean:.4g} ± {p1.err:.2g}, "
+                    f"eta'' = {p2.mean:.4g} ± {p2.err:.2g} (last {o.window_cycles} of {o.n_cycles} cycles, "
+                    f"{steady_txt(o.steady)})")
+        s = SteadyShearRheology().compute(run.stress)
+        return (f"{run.path}: eta_r = {s.eta_r.mean:.4g} ± {s.eta_r.err:.2g} (strain {s.discarded_strain:.3g} "
+                f"to {s.strain[-1]:.3g}, {steady_txt(s.steady)})")
+    except (RunDirError, ValueError, KeyError) as exc:
+        return f"{run_dir}: no rheology summary ({exc})"

@@ -42,7 +42,8 @@ class Snapshot:
     Attributes:
         positions: ``(N, 3)`` float64 positions in the rheodem frame [a] (a Lees–Edwards
             image of ``[0, L)``).
-        radii: ``(N,)`` radii [a].
+        radii: ``(N,)`` radii [a] (GSD diameters / 2, snapped to the float64
+            ``system.radii_species`` of run.json when they agree to 1e-6).
         box: the Lees–Edwards box.
         strain: unwrapped Lees–Edwards strain gamma(t) of the frame.
         time: simulation time [time]; strain_total: accumulated strain;
@@ -240,6 +241,17 @@ class RunDir:
             return f.read_chunk(frame=0, name=name)
         return None
 
+    def _exact_radii(self, radii: np.ndarray) -> np.ndarray:
+        """Snap float32 GSD radii to the float64 ``system.radii_species`` of run.json (within 1e-6)."""
+        species = self.meta.get("system", {}).get("radii_species")
+        if not species:
+            return radii
+        sp = np.asarray(species, dtype=np.float64)
+        k = np.argmin(np.abs(radii[:, None] - sp[None, :]), axis=1)  # few species: (N, S) is small
+        near = sp[k]
+        ok = np.abs(near - radii) <= 1e-6 * np.abs(near)
+        return np.where(ok, near, radii)
+
     def snapshots(self, frames=None, unwrapped: bool = False) -> Iterator[Snapshot]:
         """Iterate over frames as :class:`Snapshot` objects.
 
@@ -263,7 +275,7 @@ class RunDir:
                 pos = np.asarray(pos, dtype=np.float64).reshape(-1, 3) + half
                 diam = self._chunk(f, k, "particles/diameter")
                 radii = (np.full(pos.shape[0], 1.0) if diam is None
-                         else 0.5 * np.asarray(diam, dtype=np.float64))
+                         else self._exact_radii(0.5 * np.asarray(diam, dtype=np.float64)))
 
                 def scalar(name: str, default: float = 0.0) -> float:
                     v = self._chunk(f, k, f"log/rheodem/{name}")

@@ -317,6 +317,8 @@ class RunAnalysis(Compute):
         if self._msd is not None:
             d["msd_one_lag"] = _f(self._msd.msd_one_lag)
             d["msd_lag_unit"] = "cycle" if run.oscillatory else "strain"
+            d["msd_lag"] = _f(self._msd.lags[1])
+            d["msd_dims"] = "xyz" if run.oscillatory else "yz"
             d["reversible"] = bool(self._msd.reversible) if run.oscillatory else None
             d["diffusivity"] = _f(self._msd.diffusivity)
         d["warnings"] = list(self._warnings) + list(run.meta.get("warnings", []))
@@ -385,9 +387,12 @@ class RunAnalysis(Compute):
         elif d.get("mean_overlap") is not None:
             lines.append(f"mean overlap (stress log) = {d['mean_overlap']:.3g} a")
         if d.get("msd_one_lag") is not None:
-            unit = d["msd_lag_unit"]
-            rev = "" if d.get("reversible") is None else ("  -> reversible" if d["reversible"] else "  -> irreversible")
-            lines.append(f"  MSD per {unit} = {d['msd_one_lag']:.3g} a^2{rev}")
+            if d["flow"] == "oscillatory":
+                rev = "reversible" if d["reversible"] else "irreversible"
+                lines.append(f"  stroboscopic MSD per cycle = {d['msd_one_lag']:.3g} a^2  -> {rev}")
+            else:
+                lines.append(f"  MSD in y, z over strain {d['msd_lag']:.3g} = {d['msd_one_lag']:.3g} a^2   "
+                             f"D_yz = {d['diffusivity']:.3g} a^2 per unit strain")
         for w in d["warnings"]:
             lines.append(f"warning: {w}")
         return "\n".join(lines)

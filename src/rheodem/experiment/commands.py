@@ -59,7 +59,13 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
     try:
         mu = parse_viscosity(args.solvent_viscosity)
-        gamma0_c = None if args.gamma0_c in (None, "auto") else float(args.gamma0_c)
+        g0c = str(args.gamma0_c).strip()
+        if g0c == "auto":
+            gamma0_c = None
+        elif g0c.endswith("%"):
+            gamma0_c = float(g0c[:-1]) / 100.0
+        else:
+            gamma0_c = float(g0c)
         summary = run_fit(args.files, mu, out=args.out, flow_curve=args.flow_curve, fmt=_column_map(args),
                           rate_min=args.rate_min, rate_max=args.rate_max, gamma0_c=gamma0_c,
                           window=args.window, require_steady=args.require_steady,
@@ -131,7 +137,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     f.add_argument("--rate-min", type=float, metavar="R", help="fit range: smallest ω γ0 [1/s]")
     f.add_argument("--rate-max", type=float, metavar="R", help="fit range: largest ω γ0 [1/s]")
     f.add_argument("--gamma0-c", default="auto", metavar="G",
-                   help="critical strain amplitude as a fraction (1 = 100 %%), or 'auto' (default)")
+                   help="critical strain amplitude: a fraction (1 = 100 %%), a percentage ('100%%'), "
+                        "or 'auto' (default: estimated from the ω dependence at each γ0)")
     f.add_argument("--window", type=int, metavar="N", help="plateau: last N points (default: after the transient)")
     f.add_argument("--require-steady", action="store_true", help="leave drifting plateaus out of the fit")
     f.add_argument("--cox-merz-rate", choices=("max", "omega"), default="max",
@@ -159,7 +166,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     o.add_argument("--exp-eta-r", type=float, metavar="E", help="experimental SS relative viscosity")
     o.add_argument("--sr-column", choices=("sr_attr", "sr_repl"), help="Sr column of the sweep table")
     o.add_argument("--sim-sr-min", type=float, metavar="S", help="simulated OS fit range: smallest Sr")
-    o.add_argument("--sim-sr-max", type=float, metavar="S", help="simulated OS fit range: largest Sr")
+    o.add_argument("--sim-sr-max", type=float, metavar="S", help="simulated OS fit range: largest Sr (default: Sr_crit)")
     o.add_argument("--out", default="experiment_out", metavar="DIR", help="output directory")
     o.add_argument("--no-figures", action="store_true", help="skip overlay.png")
     o.add_argument("--json", action="store_true", help="print the JSON summary on stdout")

@@ -118,6 +118,10 @@ def classify_regimes(plateaus: Sequence[SweepPlateau], gamma0_c: float | None = 
     ``min_slope`` keeps tiny but statistically significant ω effects (sample-to-sample
     scatter of real data) out of the dependent regime.
 
+    With ``gamma0_c=None`` it is estimated as the geometric mean of the largest
+    ω-dependent γ0 and the next larger decided γ0 (groups measured at a single ω are
+    undetermined and then follow ``γ0 < γ0_c``); at least one group must be decided.
+
     Args:
         plateaus: plateau results of the tests.
         gamma0_c: critical strain amplitude [-]; None estimates it from the groups.
@@ -147,6 +151,11 @@ def classify_regimes(plateaus: Sequence[SweepPlateau], gamma0_c: float | None = 
     estimated = gamma0_c is None
     if estimated:
         decided = [gr for gr in groups if gr.regime != UNDETERMINED]
+        if not decided:
+            raise ValueError(
+                "cannot identify the regimes: no strain amplitude was measured at two or more "
+                "frequencies; give gamma0_c (e.g. 1.0 for 100 %)"
+            )
         dep_g = [gr.gamma0 for gr in decided if gr.regime == OMEGA_DEPENDENT]
         if not dep_g:
             gamma0_c = 0.0

@@ -63,7 +63,8 @@ def _cell_float(path: Path, line: int, column: str, cell: str | None) -> float:
     return v
 
 
-def _read_csv(path: Path) -> tuple[list[str], list[tuple[int, dict[str, str]]]]:
+def _read_csv(path: Path) -> tuple[list[str], list[tuple[int, dict[str, str]]], int]:
+    """Header, ``(line number, row)`` pairs and the header's line number of a CSV table."""
     try:
         text = path.read_text(encoding="utf-8-sig")
     except OSError as exc:
@@ -79,7 +80,7 @@ def _read_csv(path: Path) -> tuple[list[str], list[tuple[int, dict[str, str]]]]:
         raise ExperimentFileError(path, "empty table")
     reader.fieldnames = header
     rows = [(skip + reader.line_num, row) for row in reader]
-    return header, rows
+    return header, rows, skip + 1
 
 
 # ----------------------------------------------------------------- sweep table
@@ -127,7 +128,7 @@ def read_sweep_table(path: str | Path, sr_column: str | None = None) -> SweepTab
             value, else ``sr_repl``.
     """
     path = Path(path)
-    header, rows = _read_csv(path)
+    header, rows, hline = _read_csv(path)
     missing = [c for c in ("flow",) if c not in header]
     if not any(c in header for c in ("eta_r", "eta_star")):
         missing.append("eta_r' or 'eta_star")
@@ -136,12 +137,12 @@ def read_sweep_table(path: str | Path, sr_column: str | None = None) -> SweepTab
         missing.append("sr_attr' or 'sr_repl")
     if missing:
         raise ExperimentFileError(path, "missing column(s) " + ", ".join(f"'{m}'" for m in missing)
-                                  + f"; found {', '.join(header)}", row=1)
+                                  + f"; found {', '.join(header)}", row=hline)
     if sr_column is None:
         sr_column = next((c for c in sr_candidates if any((r.get(c) or "").strip() for _, r in rows)),
                          sr_candidates[0])
     elif sr_column not in header:
-        raise ExperimentFileError(path, f"no column {sr_column!r}; found {', '.join(header)}", row=1)
+        raise ExperimentFileError(path, f"no column {sr_column!r}; found {', '.join(header)}", row=hline)
     ss: list[tuple[float, float, float]] = []
     os_: list[tuple[float, float, float]] = []
     skipped = 0
@@ -227,13 +228,13 @@ def read_experiment_table(path: str | Path) -> ExperimentTable:
         fc = data.get("flow_curve") or {}
         eta_ss = fc.get("eta_r_mean")
         return ExperimentTable(str(path), rate, y, e, use, None if eta_ss is None else float(eta_ss))
-    header, rows = _read_csv(path)
+    header, rows, hline = _read_csv(path)
     has_rate = "max_rate" in header
     need = ["eta_star_r"] + ([] if has_rate or {"gamma0", "omega"} <= set(header) else ["max_rate"])
     missing = [c for c in need if c not in header]
     if missing:
         raise ExperimentFileError(path, "missing column(s) " + ", ".join(repr(m) for m in missing)
-                                  + f"; found {', '.join(header)}", row=1)
+                                  + f"; found {', '.join(header)}", row=hline)
     rate, y, e, use = [], [], [], []
     for line, r in rows:
         if has_rate:
@@ -372,6 +373,7 @@ class Overlay:
         sim_fit: power law of the simulated OS η*_R against Sr.
         sim_ss_eta_r, sim_ss_eta_r_err: mean SS η_R of the simulation and its error.
         sweep: the :class:`SweepTable`.
+        sim_sr_range: ``(min, max)`` Sr range of the simulated fit (None = open).
     """
 
     factors: ShiftFactors
@@ -383,11 +385,13 @@ class Overlay:
     sim_ss_eta_r: float
     sim_ss_eta_r_err: float
     sweep: SweepTable
+    sim_sr_range: tuple[float | None, float | None] = (None, None)
 
 
 def overlay(exp: ExperimentTable, sweep: SweepTable, vertical: str | float = "ss",
             horizontal: str | float = "sr_crit", sr_crit: float = 1.0, rate_crit: float | None = None,
-            exp_eta_r_ss: float | None = None, sim_sr_range: Sequence[float | None] = (None, None)) -> Overlay:
+            exp_eta_r_ss: float | None = None,
+            sim_sr_range: Sequence[float | None] | None = None) -> Overlay:
     """Shift the experiment onto the simulation and fit both power laws against Sr.
 
     Args:
@@ -395,14 +399,15 @@ def overlay(exp: ExperimentTable, sweep: SweepTable, vertical: str | float = "ss
         sweep: simulated cases.
         vertical, horizontal, sr_crit, rate_crit: see :func:`shift_factors`.
         exp_eta_r_ss: experimental SS η_R; default ``exp.eta_r_ss``.
-        sim_sr_range: ``(min, max)`` Sr of the simulated OS points fitted (the
-            thinning branch; Newtonian points above Sr_crit should be excluded).
+        sim_sr_range: ``(min, max)`` Sr of the simulated OS points fitted (None =
+            open); default ``(None, sr_crit)``: the thinning branch below Sr_crit
+            (Newtonian points above it are not part of the power law).
     """
     use = exp.use & np.isfinite(exp.eta_star_r)
     if use.sum() < 2:
         raise ValueError(f"overlay: {int(use.sum())} experimental points selected; need 2")
     x, y, e = exp.max_rate[use], exp.eta_star_r[use], exp.eta_star_r_err[use]
-    smin, smax = sim_sr_range
+    smin, smax = (None, sr_crit) if sim_sr_range is None else sim_sr_range
     sim_fit = power_law_fit(sweep.os_sr, sweep.os_eta_star,
                             yerr=sweep.os_eta_star_err if np.all(np.isfinite(sweep.os_eta_star_err)) else None,
                             xmin=smin, xmax=smax)
@@ -415,4 +420,4 @@ def overlay(exp: ExperimentTable, sweep: SweepTable, vertical: str | float = "ss
     sr = f.horizontal * x
     ys, es = f.vertical * y, f.vertical * e
     exp_fit = power_law_fit(sr, ys, yerr=None if yerr is None else es)
-    return Overlay(f, sr, ys, es, exp_fit, sim_fit, ss_mean, ss_err, sweep)
+    return Overlay(f, sr, ys, es, exp_fit, sim_fit, ss_mean, ss_err, sweep, (smin, smax))

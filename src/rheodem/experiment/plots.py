@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from rheodem.experiment.mastercurve import CoxMerz, FlowCurveSummary, MasterCurve
+from rheodem.experiment.mastercurve import CoxMerz, FlowCurveSummary, MasterCurve, _group_labels
 from rheodem.experiment.overlay import Overlay
 from rheodem.experiment.timesweep import RelativeSweep, SweepPlateau
 
@@ -38,10 +38,13 @@ def _fmt_fit(slope: float, err: float) -> str:
 
 def plot_time_sweeps(sweeps: Sequence[RelativeSweep], plateaus: Sequence[SweepPlateau],
                      path: str | Path, ncols: int = 5) -> Path:
-    """One panel per test: η'_R (left axis) and η''_R (right axis) against γ_tot."""
+    """One panel per test (sorted by γ0, then ω): η'_R (left axis) and η''_R (right axis) vs γ_tot."""
     n = len(sweeps)
     if n == 0:
         raise ValueError("plot_time_sweeps: no tests")
+    order = sorted(range(n), key=lambda i: (sweeps[i].gamma0, sweeps[i].omega))
+    sweeps = [sweeps[i] for i in order]
+    plateaus = [plateaus[i] for i in order]
     ncols = min(ncols, n)
     nrows = math.ceil(n / ncols)
     fig = Figure(figsize=(3.0 * ncols, 2.3 * nrows))
@@ -77,10 +80,10 @@ def plot_master_curve(mc: MasterCurve, path: str | Path, omegas: np.ndarray | No
     ax = fig.add_subplot(1, 1, 1)
     x, y, e = mc.max_rate, mc.eta_star_r, mc.eta_star_r_err
     markers = "osD^v<>p"
-    groups = np.unique(np.round(omegas, 6)) if omegas is not None else np.array([np.nan])
-    for j, w in enumerate(groups):
-        sel = np.ones(x.size, bool) if omegas is None else np.isclose(omegas, w, rtol=1e-6)
-        lab = "" if omegas is None else f"ω = {w:g} rad/s"
+    labels = np.zeros(x.size, int) if omegas is None else _group_labels(np.asarray(omegas, float), 0.05)
+    for j in range(int(labels.max()) + 1):
+        sel = labels == j
+        lab = "" if omegas is None else f"ω = {float(np.median(omegas[sel])):.3g} rad/s"
         m = markers[j % len(markers)]
         fit_sel = sel & mc.in_fit
         out_sel = sel & ~mc.in_fit
@@ -147,7 +150,10 @@ def plot_overlay(ov: Overlay, path: str | Path) -> Path:
         ax.axhline(ov.sim_ss_eta_r, color="0.4", ls=":", lw=0.9)
     ax.errorbar(sw.os_sr, sw.os_eta_star, yerr=np.where(np.isfinite(sw.os_eta_star_err), sw.os_eta_star_err, 0.0),
                 fmt="o", color="C0", ms=5, label="simulation OS η*_R")
-    xs = np.logspace(math.log10(sw.os_sr.min()), math.log10(sw.os_sr.max()), 50)
+    lo, hi = ov.sim_sr_range
+    in_range = (sw.os_sr >= (lo if lo is not None else 0.0)) & (sw.os_sr <= (hi if hi is not None else np.inf))
+    xr = sw.os_sr[in_range] if in_range.any() else sw.os_sr
+    xs = np.logspace(math.log10(xr.min()), math.log10(xr.max()), 50)
     ax.plot(xs, ov.sim_fit(xs), "C0-", lw=1,
             label=f"simulation {_fmt_fit(ov.sim_fit.slope, ov.sim_fit.slope_err)}")
     ax.errorbar(ov.exp_sr, ov.exp_eta_star_r,

@@ -393,7 +393,8 @@ def read_table(
             path,
             "missing column" + ("s " if len(missing) > 1 else " ")
             + ", ".join(repr(_expected_header(k, specs)) for k in missing)
-            + "; found " + ", ".join(repr(x.header) for x in f.values()),
+            + "; found " + ", ".join(repr(x.header) for x in f.values())
+            + "; pass a column map for instrument exports",
             row=line,
         )
     assert chosen is not None

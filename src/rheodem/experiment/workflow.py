@@ -223,7 +223,8 @@ def run_overlay(
         sr_crit: Sr_crit of the simulation. rate_crit: experimental γ̇_crit [1/s].
         exp_eta_r: experimental SS relative viscosity (overrides the table's).
         sr_column: ``"sr_attr"`` or ``"sr_repl"`` (default: sr_attr if filled).
-        sim_sr_min, sim_sr_max: Sr range of the simulated OS power-law fit.
+        sim_sr_min, sim_sr_max: Sr range of the simulated OS power-law fit
+            (default: up to ``sr_crit``).
         figures: write ``overlay.png``.
 
     Returns:
@@ -233,9 +234,15 @@ def run_overlay(
     sweep = read_sweep_table(sweep_table, sr_column=sr_column)
     eta_ss = exp_eta_r if exp_eta_r is not None else exp.eta_r_ss
     if vertical is None:
+        if eta_ss is None and horizontal == "sr_crit" and rate_crit is None:
+            raise ValueError(
+                f"{exp_table}: the experimental steady η_R is unknown (no flow curve in the table); "
+                "pass --exp-eta-r, or --rate-crit, or numeric --vertical/--horizontal shifts"
+            )
         vertical = "ss" if eta_ss is not None else "fit"
     ov = overlay(exp, sweep, vertical=vertical, horizontal=horizontal, sr_crit=sr_crit,
-                 rate_crit=rate_crit, exp_eta_r_ss=eta_ss, sim_sr_range=(sim_sr_min, sim_sr_max))
+                 rate_crit=rate_crit, exp_eta_r_ss=eta_ss,
+                 sim_sr_range=(sim_sr_min, sr_crit if sim_sr_max is None else sim_sr_max))
     f = ov.factors
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)

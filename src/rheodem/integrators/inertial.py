@@ -54,11 +54,15 @@ def transfer_history(old_i, old_j, old_xi, old_fric, new_i, new_j):
 
 @nb.njit(cache=True)
 def evaluate(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi, fric, xi_new, fric_new,
-             lx, ly, lz, delta, rate, dt, y0, prm, force, torque, want_stress, stress, stats):
-    """Forces and torques of every interaction (Stokes drag + pairs)."""
+             lx, ly, lz, delta, rate, image_rate, dt, y0, prm, force, torque, want_stress, stress, stats):
+    """Forces and torques of every interaction (Stokes drag + pairs).
+
+    ``rate`` sets the undisturbed flow; ``image_rate`` the Lees–Edwards image velocity
+    jump (the same except in the authors'-lag compatibility mode).
+    """
     stokes_drag(pos, vel, omg, radius, rate, y0, 1.0, force, torque)
     pair_forces(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz,
-                delta, rate, dt, prm, force, torque, xi_new, fric_new, want_stress, stress, stats)
+                delta, image_rate, dt, prm, force, torque, xi_new, fric_new, want_stress, stress, stats)
 
 
 @nb.njit(cache=True)
@@ -87,8 +91,12 @@ def sample_row(row, step, t, strain, strain_total, rate, stress, stats, volume, 
 def advance_inertial(pos, vel, omg, acc, bet, unwrapped, radius, species, inv_mass, inv_inertia,
                      coef, prm, pair_i, pair_j, xi, fric, nonaffine, max_na, travel, strain_total,
                      lx, ly, lz, y0, phi, flow_code, flow_amp, flow_omega, dt, step, n_steps,
-                     sample_every, reach, skin, samples):
+                     sample_every, reach, skin, offset_lag, samples):
     """Advance ``n_steps`` steps from ``step``; write stress samples into ``samples``.
+
+    ``offset_lag`` reproduces a quirk of the authors' code (forces evaluated with the
+    Lees–Edwards offset and image velocity of the previous step); MODEL.md uses the
+    current ones (``offset_lag = False``).
 
     Returns ``(pair_i, pair_j, xi, fric, max_na, travel, strain_total, n_samples, n_rebuilds)``
     (the list arrays are new objects when the list was rebuilt).
@@ -119,6 +127,12 @@ def advance_inertial(pos, vel, omg, acc, bet, unwrapped, radius, species, inv_ma
         dgamma = strain - strain_old
         rate = rate_at(flow_code, flow_amp, flow_omega, t)
         delta = wrap_offset(strain * ly, lx)
+        if offset_lag:
+            delta_f = wrap_offset(strain_old * ly, lx)
+            image_rate = rate_at(flow_code, flow_amp, flow_omega, t_old)
+        else:
+            delta_f = delta
+            image_rate = rate
         # predictor: x+, v*, w*; non-affine displacement for the list-validity test
         m2 = 0.0
         for i in range(n):
@@ -140,7 +154,7 @@ def advance_inertial(pos, vel, omg, acc, bet, unwrapped, radius, species, inv_ma
         travel += abs(dgamma)
         strain_total += abs(dgamma)
         if list_is_stale(max_na, travel, rc_max, skin):
-            new_i, new_j = build_pairs(pos, radius, lx, ly, lz, delta, reach + skin)
+            new_i, new_j = build_pairs(pos, radius, lx, ly, lz, delta_f, reach + skin)
             xi, fric = transfer_history(pair_i, pair_j, xi, fric, new_i, new_j)
             pair_i = new_i
             pair_j = new_j
@@ -154,7 +168,7 @@ def advance_inertial(pos, vel, omg, acc, bet, unwrapped, radius, species, inv_ma
         if want:
             stress[:, :, :] = 0.0
         evaluate(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi, fric, xi_new, fric_new,
-                 lx, ly, lz, delta, rate, dt, y0, prm, force, torque, want, stress, stats)
+                 lx, ly, lz, delta_f, rate, image_rate, dt, y0, prm, force, torque, want, stress, stats)
         # corrector: v+ = v + dt/2 (a + a+) = v* + dt/2 a+
         for i in range(n):
             for c in range(3):

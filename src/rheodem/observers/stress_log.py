@@ -62,7 +62,7 @@ class StressLog:
         for path, table in ((self.summary_path, summary), (self.tensor_path, tensors)):
             with path.open("a") as fh:
                 for r in table:
-                    fh.write(f"{int(r[0])}," + ",".join(f"{v:.10g}" for v in r[1:]) + "\n")
+                    fh.write(f"{int(r[0])}," + ",".join(f"{v:.16g}" for v in r[1:]) + "\n")
                 fh.flush()
                 os.fsync(fh.fileno())
 
