@@ -101,7 +101,7 @@ def test_regimes_need_two_frequencies_at_some_amplitude(plateaus) -> None:
     one_omega = [p for t, p in plateaus if t["omega"] == 50.0]
     with pytest.raises(ValueError, match="give gamma0_c"):
         classify_regimes(one_omega)
-    r = classify_regimes(one_omega, gamma0_c=1.0)
+    r = classify_regimes(one_omega, gamma0_c=0.8)
     assert sum(lab == OMEGA_DEPENDENT for lab in r.labels) == 7
     assert all(g.regime == "undetermined" for g in r.groups)
 

@@ -200,6 +200,26 @@ class RunDir:
                 self._tensors = _read_csv(p)
         return self._tensors
 
+    def budget_stress(self) -> dict[str, np.ndarray]:
+        """``stress`` with each ``sxy_<c>`` replaced by the symmetrised ``(c_xy + c_yx)/2``.
+
+        The logged total ``sxy`` is symmetrised, but the F r stresslets of contact
+        (tangential) forces are not symmetric, so the raw ``sxy_<c>`` columns need not
+        add up to ``sxy``; their symmetrised parts from ``stress_tensors.csv`` do, and
+        are what the stress budget uses. Without ``stress_tensors.csv``, or when its rows
+        do not match those of ``stress.csv``, the columns are returned unchanged.
+        """
+        out = dict(self.stress)
+        t = self.tensors
+        if t is None or "t" not in t or t["t"].size != out["t"].size:
+            return out  # absent, or lagging behind the stress log while the run writes
+        if "step" in t and "step" in out and not np.array_equal(t["step"], out["step"]):
+            return out
+        for c in self.contributions:
+            if f"{c}_xy" in t and f"{c}_yx" in t:
+                out[f"sxy_{c}"] = 0.5 * (t[f"{c}_xy"] + t[f"{c}_yx"])
+        return out
+
     # ---------------------------------------------------------------- trajectory
     @property
     def trajectory_path(self) -> Path:

@@ -90,7 +90,7 @@ class RunAnalysis(Compute):
             if g0 is None or w is None:
                 raise RunDirError(f"{run.path}/run.json: oscillatory flow without strain_amplitude/"
                                   "angular_frequency")
-            rh = OscillatoryShearRheology(g0, w, window=self.window or 10).compute(run.stress)
+            rh = OscillatoryShearRheology(g0, w, window=self.window or 10).compute(run.budget_stress())
             if rh.window_cycles < (self.window or 10):
                 self._warnings.append(f"only {rh.n_cycles} whole cycles: plateau over {rh.window_cycles}")
             t0 = rh.window_start_time
@@ -99,7 +99,7 @@ class RunAnalysis(Compute):
             if discard is None and self.window is not None:
                 s = run.stress["strain_total"]
                 discard = float(s[max(s.size - int(self.window), 0)])
-            rh = SteadyShearRheology(discard_strain=discard).compute(run.stress)
+            rh = SteadyShearRheology(discard_strain=discard).compute(run.budget_stress())
             t0 = float(run.stress["t"][rh.start])
         self._rheology = rh
         if not rh.steady:
