@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -196,3 +195,12 @@ def test_analysis_speed_500_particles(tmp_path):
     elapsed = time.perf_counter() - t0
     assert d["n_frames_used"] == nf
     assert elapsed < 8.0, f"{elapsed:.1f} s for {nf} frames"
+
+
+def test_report_steady_shear(ss_run, tmp_path, capsys):
+    out = tmp_path / "rep_ss"
+    assert main(["report", str(ss_run), "--out", str(out), "--discard", "5"]) == 0
+    names = sorted(p.stem for p in out.glob("*.png"))
+    assert names == ["budget", "gap_histogram", "hydroclusters", "stress_signal"]
+    d = json.loads((out / "summary.json").read_text())
+    assert d["discarded_strain"] == pytest.approx(5.0)

@@ -122,3 +122,25 @@ def test_bad_file_is_reported_with_file_row_column(tmp_path: Path, capsys) -> No
 def test_experiment_without_subcommand_prints_help(capsys) -> None:
     assert main(["experiment"]) == 2
     assert "fit" in capsys.readouterr().out
+
+
+def test_fit_with_extra_column_mapping(tmp_path: Path, capsys) -> None:
+    # instrument-style names for strain and moduli, mapped on the command line
+    files = []
+    for g, w in ((0.5, 5), (5, 50), (50, 200)):
+        src = (EXAMPLES / "timesweeps" / f"timesweep_g{g}pct_w{w}.csv").read_text()
+        src = src.replace("strain_amplitude [%]", "Osc. strain (%)").replace("storage_modulus [Pa]", "G' (Pa)")
+        p = tmp_path / f"t{g}_{w}.csv"
+        p.write_text(src)
+        files.append(str(p))
+    args = ["experiment", "fit", *files, "--solvent-viscosity", "2", "--gamma0-c", "1",
+            "--out", str(tmp_path / "o"), "--no-figures", "--json"]
+    assert main(args) == 1
+    assert "missing column" in capsys.readouterr().err
+    assert main(args + ["--map", "Osc. strain=strain_amplitude", "--map", "G'=storage_modulus"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["n_fit"] == 3
+    truth = {Path(t["file"]).name.replace("timesweep_g", "t").replace("pct_w", "_"): t for t in TRUTH["tests"]}
+    for t in d["tests"]:
+        ref = truth[Path(t["source"]).name]
+        assert abs(t["eta_star_r"] - ref["true_eta_star_r"]) < 3.5 * t["eta_star_r_err"]

@@ -27,7 +27,7 @@ def test_squeeze_resistance_symmetric_between_partners():
 
 def _pair(lam, h, v, wi, wj, n):
     table = coefficient_table(np.array([1.0, lam]))
-    return np.array(lubrication_pair(table[0, 1], h, 1.0, lam, 0.001, *n, *v, *wi, *wj))
+    return np.array(lubrication_pair(table.ravel(), 8, h, 1.0, lam, 0.001, *n, *v, *wi, *wj))
 
 
 @pytest.mark.parametrize("lam", [1.0, 1.4, 2.5])

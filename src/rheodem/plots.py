@@ -124,7 +124,10 @@ def plot_gap_histogram(gaps: GapDistribution) -> Figure:
 
 
 def plot_clusters_3d(snapshot: Snapshot, clusters: Hydroclusters, max_colored: int = 20) -> Figure:
-    """3-D snapshot coloured by hydrocluster (largest first), noise particles in grey."""
+    """3-D snapshot coloured by hydrocluster (largest first), noise particles in grey.
+
+    Clusters beyond the ``max_colored`` largest share the last colour.
+    """
     fig = plt.figure(figsize=(5.5, 5.5), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     box = snapshot.box
@@ -140,9 +143,11 @@ def plot_clusters_3d(snapshot: Snapshot, clusters: Hydroclusters, max_colored: i
     noise = lab < 0
     ax.scatter(p[noise, 0], p[noise, 1], p[noise, 2], s=size[noise], c="0.75", alpha=0.35,
                edgecolors="none", label="noise")
-    cmap = plt.get_cmap("tab20")
-    col = np.where(lab[~noise] < max_colored, lab[~noise], max_colored) % 20
-    ax.scatter(p[~noise, 0], p[~noise, 1], p[~noise, 2], s=size[~noise], c=cmap(col), alpha=0.9,
+    tab = plt.get_cmap("tab20")
+    palette = np.array([tab(k) for k in range(20) if k not in (14, 15)])  # no greys: grey is noise
+    lab_c = lab[~noise]
+    col = palette[np.minimum(lab_c, max_colored - 1) % len(palette)]
+    ax.scatter(p[~noise, 0], p[~noise, 1], p[~noise, 2], s=size[~noise], c=col, alpha=0.9,
                edgecolors="none")
     ax.set_xlim(0, box.lx)
     ax.set_ylim(0, box.ly)

@@ -137,7 +137,6 @@ class RunAnalysis(Compute):
             frac.append(hc.largest_cluster_fraction)
             spans.append(hc.spans)
             sizes.append(hc.cluster_sizes)
-            # keep positions-free copies for the pooled measures (pairs carry all they need)
             snaps.append(s)
             pairs.append(p)
         self._frames_used = [int(k) for k in idx]
@@ -251,7 +250,32 @@ class RunAnalysis(Compute):
 
     # ------------------------------------------------------------------ output
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready summary (non-finite numbers as None)."""
+        """JSON-ready summary (non-finite numbers as None).
+
+        Keys (relative viscosities are stress / (mu rate); lengths in a):
+
+        - always: ``path, flow, n_particles, volume_fraction, reference_rate, strain``
+          (accumulated strain reached), ``steady``, ``budget`` (contribution -> share of
+          eta_r or eta'), ``budget_values`` (contribution -> {value, err}), ``sr_repl``,
+          ``sr_attr``, ``adhesive_force`` (F_a), ``mean_overlap``, ``n_frames_used``,
+          ``warnings``.
+        - SS: ``eta_r, eta_r_err, eta_r_slope, eta_r_slope_err, n1, n1_err, n2, n2_err,
+          pressure, pressure_err, discarded_strain, n_samples``.
+        - OS: ``strain_amplitude, angular_frequency, n_cycles, window_cycles``, ``eta_prime,
+          eta_double_prime, eta_star`` each with ``_err``, ``_slope``, ``_slope_err``;
+          ``i3_i1, i3_i1_err``, ``per_cycle`` (gamma_tot, eta_prime, eta_double_prime,
+          eta_star, i3_i1 lists), ``budget_double_prime``.
+        - with a trajectory: ``median_gap, median_abar, pairs_per_frame, gap_histogram``
+          ({edges, counts}), ``fabric`` (<nn>), ``fabric_rr`` (<rr>), ``fabric_xy_zero_strain``
+          (+ ``_err``), ``fabric_rr_xy_zero_strain``, ``max_overlap, contact_number``,
+          ``largest_cluster_fraction`` (mean over the window frames),
+          ``largest_cluster_fraction_last, n_clusters, spanning_cluster`` (last frame),
+          ``spanning_fraction`` (of frames), ``cluster_size_distribution`` ({sizes, counts},
+          pooled); with equally spaced frames ``msd_one_lag, msd_lag, msd_lag_unit,
+          msd_dims, diffusivity`` and (OS) ``reversible``.
+        Without a trajectory ``median_gap`` and ``largest_cluster_fraction`` are None and
+        ``mean_overlap`` comes from the stress log.
+        """
         if not self._called_compute:
             raise AttributeError("RunAnalysis.to_dict: call compute() first")
         run, rh = self._run, self._rheology
@@ -299,6 +323,9 @@ class RunAnalysis(Compute):
             d["pairs_per_frame"] = _f(g.pairs_per_frame.mean())
             d["gap_histogram"] = {"edges": g.bin_edges.tolist(), "counts": g.histogram.tolist()}
             d["fabric"] = [[_f(v) for v in row] for row in fab.mean_nn]
+            d["fabric_rr"] = [[_f(v) for v in row] for row in fab.mean_rr]
+            zr = fab.rr_xy_at_zero_strain
+            d["fabric_rr_xy_zero_strain"] = None if zr is None else _f(zr.mean)
             z = fab.xy_at_zero_strain
             d["fabric_xy_zero_strain"] = None if z is None else _f(z.mean)
             d["fabric_xy_zero_strain_err"] = None if z is None else _f(z.err)

@@ -120,7 +120,9 @@ def plot_cox_merz(flow: FlowCurveSummary, cm: CoxMerz, path: str | Path) -> Path
     ax.set_yscale("log")
     ax.set_xlabel(f"γ̇ or {lab} [1/s]")
     ax.set_ylabel("relative viscosity")
-    ax.set_title(f"Cox–Merz: mean |η*|_R/η_R = {cm.mean_ratio:.3g}; flow-curve slope "
+    fin = cm.ratio[np.isfinite(cm.ratio)]
+    rng = f"{fin.min():.2g}–{fin.max():.2g}" if fin.size else "n/a"
+    ax.set_title(f"Cox–Merz: |η*|_R/η_R = {rng} (mean {cm.mean_ratio:.3g}); flow-curve slope "
                  f"{flow.slope:.3f} ± {flow.slope_err:.3f}", fontsize=8)
     ax.legend(fontsize=7)
     ax2 = fig.add_subplot(1, 2, 2)

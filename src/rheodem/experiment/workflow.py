@@ -175,6 +175,8 @@ def run_fit(
         cm = cox_merz(fsum, plats, rate=cox_merz_rate)  # type: ignore[arg-type]
         summary["cox_merz"] = {
             "rate": cm.rate_kind, "mean_ratio": cm.mean_ratio, "mean_ratio_err": cm.mean_ratio_err,
+            "ratio_min": float(np.nanmin(cm.ratio)) if np.isfinite(cm.ratio).any() else None,
+            "ratio_max": float(np.nanmax(cm.ratio)) if np.isfinite(cm.ratio).any() else None,
             "holds_within_10pct": cm.holds(0.1),
             "ratios": [{"source": p.source, "rate": float(r), "eta_star_r": float(y), "eta_r": float(e),
                         "ratio": float(q)} for p, r, y, e, q in zip(plats, cm.rate, cm.eta_star_r, cm.eta_r, cm.ratio)],

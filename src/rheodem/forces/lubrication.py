@@ -71,24 +71,25 @@ def coefficient_table(species_radii: np.ndarray, mu: float = 1.0) -> np.ndarray:
 
 
 @nb.njit(cache=True, inline="always")
-def lubrication_pair(c, h, ai, aj, h_in, nx, ny, nz, vx, vy, vz,
+def lubrication_pair(c, o, h, ai, aj, h_in, nx, ny, nz, vx, vy, vz,
                      wix, wiy, wiz, wjx, wjy, wjz):
     """Lubrication force on i and torques on i and j for one pair (scalar form).
 
-    ``c`` is the row ``table[si, sj]`` of :func:`coefficient_table`. Returns
+    ``c`` is :func:`coefficient_table` flattened (``table.ravel()``) and ``o`` the
+    offset ``(si * S + sj) * 8`` of the pair's species. Returns
     ``(Fx, Fy, Fz, Tix, Tiy, Tiz, Tjx, Tjy, Tjz)``.
     """
     hh = h if h > h_in else h_in
     delta = 2.0 * hh / (ai + aj)
     idelta = 1.0 / delta
     ldelta = np.log(idelta)
-    xa = c[0] * idelta + c[1] * ldelta
-    ya = c[2] * ldelta
-    ybii = c[3] * ldelta
-    ybji = c[4] * ldelta
-    ycii = c[5] * ldelta
-    ycij = c[6] * ldelta
-    ycjj = c[7] * ldelta
+    xa = c[o + 0] * idelta + c[o + 1] * ldelta
+    ya = c[o + 2] * ldelta
+    ybii = c[o + 3] * ldelta
+    ybji = c[o + 4] * ldelta
+    ycii = c[o + 5] * ldelta
+    ycij = c[o + 6] * ldelta
+    ycjj = c[o + 7] * ldelta
     vn = vx * nx + vy * ny + vz * nz
     vnx = vn * nx
     vny = vn * ny

@@ -71,6 +71,8 @@ def pair_forces(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi_old, fr
     use_rep = f_r != 0.0
     use_att = hamaker != 0.0
     jump = rate * ly
+    n_species = coef.shape[0]
+    coef_flat = coef.ravel()
     n_in = 0
     n_con = 0
     n_fric = 0
@@ -112,7 +114,7 @@ def pair_forces(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi_old, fr
         fz = 0.0
         if h < h_out:
             lfx, lfy, lfz, tix, tiy, tiz, tjx, tjy, tjz = lubrication_pair(
-                coef[species[i], species[j]], h, ai, aj, h_in, nx, ny, nz, vx, vy, vz,
+                coef_flat, (species[i] * n_species + species[j]) * 8, h, ai, aj, h_in, nx, ny, nz, vx, vy, vz,
                 wix, wiy, wiz, wjx, wjy, wjz)
             fx += lfx
             fy += lfy

@@ -1,0 +1,31 @@
+# rheodem developer entry points. `make demo` and `make test` set up everything they
+# need (a virtual environment in .venv with the package installed editable).
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+# One Numba thread by default: on 2 shared cores threads cost more than they give.
+export NUMBA_NUM_THREADS ?= 1
+
+.PHONY: setup demo test bench clean
+
+$(BIN)/rheodem: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $@
+
+setup: $(BIN)/rheodem
+
+demo: setup
+	rm -rf runs/quick
+	$(BIN)/rheodem run examples/quick.toml --out runs/quick
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+bench: setup
+	$(BIN)/python benchmarks/bench_engine.py
+
+clean:
+	rm -rf runs .pytest_cache
+	find src -name '__pycache__' -prune -exec rm -rf {} +
