@@ -113,10 +113,22 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "cutoff": Field("float", 0.2, "largest gap with attraction [a]", 0.0, 2.0, lo_open=True),
     },
     "integrator": {
-        "type": Field("str", "inertial", "time integrator", choices=("inertial",)),
+        "type": Field("str", "inertial", "time integrator: \"inertial\" (modified velocity-Verlet) or "
+                                         "\"overdamped\" (St -> 0, one sparse solve per step)",
+                      choices=("inertial", "overdamped")),
         "dt": Field("float", 2.0e-4, "time step [time] (inertial: bounded by the lubrication relaxation time)",
                     0.0, 1.0, lo_open=True),
         "density": Field("float", 1.0, "particle density rho [mu_f time / a^2] (inertial)", 0.0, None, lo_open=True),
+        "adaptive": Field("bool", True, "overdamped: adapt the step to the motion (false: fixed dt)"),
+        "max_displacement": Field("float", 1.0e-3, "overdamped: largest non-affine or sliding displacement "
+                                                   "per step [a_min]", 0.0, 1.0, lo_open=True),
+        "gap_fraction": Field("float", 0.2, "overdamped: largest fraction of a closing gap (at least h_in) "
+                                            "crossed in one step", 0.0, 1.0, lo_open=True),
+        "max_strain_step": Field("float", 5.0e-3, "overdamped: largest strain increment per step",
+                                 0.0, 1.0, lo_open=True),
+        "cg_tolerance": Field("float", 1.0e-8, "overdamped: relative residual of the conjugate-gradient solve",
+                              0.0, 1e-2, lo_open=True),
+        "cg_max_iterations": Field("int", 5000, "overdamped: iteration cap of the solve", 10, 10_000_000),
         "offset_lag": Field("bool", False, "evaluate forces with the previous step's Lees–Edwards offset, "
                                            "a quirk of the authors' code kept for bit-level comparison "
                                            "(MODEL.md: false)"),

@@ -36,6 +36,8 @@ from rheodem.forces.pairs import (N_PARAMS, N_STATS, P_A1, P_ATT_CUT, P_EPS, P_F
                                   P_REACH, P_REP_CUT)
 from rheodem.groups import derived_groups, json_safe, regime_warnings
 from rheodem.integrators.inertial import N_SAMPLE_COLS, advance_inertial, evaluate, sample_row
+from rheodem.integrators.overdamped import (A_DISP, A_DT_MAX, A_DT_MIN, A_GAP, A_MAXITER, A_RTOL, A_STRAIN,
+                                            N_ADAPT, N_DIAG, advance_overdamped)
 from rheodem.neighbors import build_pairs
 from rheodem.observers.progress import Progress
 from rheodem.observers.stress_log import StressLog
@@ -79,6 +81,50 @@ def make_schedule(cfg: dict[str, Any], flow: Flow) -> Schedule:
     fpu = out["frames_per_unit_strain"]
     frame_every = max(1, int(round(per_unit / fpu))) if fpu > 0 else 0
     return Schedule(dt, total, sample_every, frame_every, per_unit)
+
+
+@dataclass(frozen=True)
+class TimeSchedule:
+    """Times of an overdamped run (its steps adapt, so they are counted, not planned)."""
+
+    t_end: float
+    sample_dt: float
+    frame_dt: float  # 0: no periodic frames
+    unit_time: float  # time of a unit strain (SS) or of a cycle (OS)
+
+
+def make_time_schedule(cfg: dict[str, Any], flow: Flow) -> TimeSchedule:
+    out = cfg["output"]
+    if flow.is_oscillatory:
+        period = flow.period
+        fpc = out["frames_per_cycle"]
+        return TimeSchedule(cfg["flow"]["cycles"] * period, period / out["stress_samples_per_cycle"],
+                            period / fpc if fpc > 0 else period, period)
+    unit = 1.0 / flow.amplitude
+    fpu = out["frames_per_unit_strain"]
+    return TimeSchedule(cfg["flow"]["strain"] * unit, unit / out["stress_samples_per_unit_strain"],
+                        unit / fpu if fpu > 0 else 0.0, unit)
+
+
+def adaptive_parameters(cfg: dict[str, Any], ts: TimeSchedule) -> np.ndarray:
+    """The overdamped kernel's step-control vector (layout ``A_*``)."""
+    integ = cfg["integrator"]
+    a = np.zeros(N_ADAPT)
+    if integ["adaptive"]:
+        a[A_DISP] = integ["max_displacement"]
+        a[A_GAP] = integ["gap_fraction"]
+        a[A_STRAIN] = integ["max_strain_step"]
+        a[A_DT_MAX] = ts.sample_dt
+        a[A_DT_MIN] = 1e-9 * ts.sample_dt
+    else:  # fixed step: every bound off, dt_max = dt_min = dt
+        a[A_DISP] = 1e300
+        a[A_GAP] = 1e300
+        a[A_STRAIN] = 1e300
+        a[A_DT_MAX] = integ["dt"]
+        a[A_DT_MIN] = integ["dt"]
+    a[A_RTOL] = integ["cg_tolerance"]
+    a[A_MAXITER] = integ["cg_max_iterations"]
+    return a
 
 
 def pair_parameters(cfg: dict[str, Any]) -> np.ndarray:
@@ -126,7 +172,11 @@ class Simulation:
         self.config_path = config_path
         self.quiet = quiet
         self.flow = Flow.from_config(cfg["flow"])
+        self.overdamped = cfg["integrator"]["type"] == "overdamped"
         self.schedule = make_schedule(cfg, self.flow)
+        self.times = make_time_schedule(cfg, self.flow)
+        self.adapt = adaptive_parameters(cfg, self.times)
+        self.diagnostics = np.zeros(N_DIAG)
         self.packing = self._packing()
         self.box: Box = self.packing.box
         radii = self.packing.radii
@@ -144,7 +194,10 @@ class Simulation:
         self.phi = self.packing.volume_fraction
         self.y0 = 0.5 * self.box.ly if cfg["flow"]["zero_velocity_plane"] == "center" else 0.0
         self.groups = derived_groups(cfg)
-        self.warnings = regime_warnings(self.groups) + self._stability_warnings()
+        self.warnings = regime_warnings(self.groups) + ([] if self.overdamped else self._stability_warnings())
+        self.stokes_diag = np.empty((len(radii), 6))
+        self.stokes_diag[:, :3] = (6.0 * np.pi * radii)[:, None]
+        self.stokes_diag[:, 3:] = (8.0 * np.pi * radii**3)[:, None]
         self._check_box()
         self.state: State | None = None
 
@@ -195,6 +248,13 @@ class Simulation:
                    angular_acceleration=np.zeros((n, 3)), unwrapped=pos.copy(), pair_i=pi, pair_j=pj,
                    xi=np.zeros((len(pi), 3)), frictional=np.zeros(len(pi), np.int8),
                    nonaffine=np.zeros((n, 3)))
+        if self.overdamped:
+            # warm start of the first solve: the undisturbed flow; first step: a small strain
+            st.omega[:, 2] = -0.5 * rate0
+            st.dt_next = min(self.adapt[A_DT_MAX], self.cfg["integrator"]["max_displacement"] / abs(rate0))
+            if not self.cfg["integrator"]["adaptive"]:
+                st.dt_next = self.cfg["integrator"]["dt"]
+            return st, None  # the first solve (t = 0) gives the first sample
         row = self._evaluate_now(st)
         return st, row
 
@@ -235,12 +295,44 @@ class Simulation:
         st.rebuilds += n_rebuilds
         return n_samples
 
+    def advance_to(self, st: State, t_stop: float, max_steps: int, samples: np.ndarray,
+                   final_sample: bool = False) -> int:
+        """Overdamped: advance to time ``t_stop`` (at most ``max_steps`` steps) in one compiled call."""
+        f = self.flow
+        U = np.ascontiguousarray(np.concatenate([st.velocity, st.omega], axis=1))
+        res = advance_overdamped(
+            st.position, U, st.unwrapped, self.radius, self.species, self.coef, self.prm, self.adapt,
+            self.stokes_diag, st.pair_i, st.pair_j, st.xi, st.frictional, st.nonaffine, st.max_nonaffine,
+            st.strain_travel, st.strain_total, self.box.lx, self.box.ly, self.box.lz, self.y0, self.phi,
+            f.code, f.amplitude, f.omega, st.time, st.dt_next, st.step, t_stop, max_steps,
+            self.times.sample_dt, self.reach, self.skin, final_sample, samples, self.diagnostics)
+        (st.pair_i, st.pair_j, st.xi, st.frictional, st.max_nonaffine, st.strain_travel, st.strain_total,
+         st.time, st.dt_next, st.step, n_samples) = res
+        st.velocity[:] = U[:, :3]
+        st.omega[:] = U[:, 3:]
+        return n_samples
+
     # ------------------------------------------------------------------ metadata
     def metadata(self, status: str, started: str, finished: str | None = None, error: str | None = None,
                  step: int = 0) -> dict[str, Any]:
         sched = self.schedule
         unit_key = "steps_per_cycle" if self.flow.is_oscillatory else "steps_per_unit_strain"
         counts = np.bincount(self.species)
+        if self.overdamped:
+            ts = self.times
+            integ = {"type": "overdamped", "adaptive": self.cfg["integrator"]["adaptive"],
+                     "t_end": ts.t_end, "sample_dt": ts.sample_dt,
+                     ("time_per_cycle" if self.flow.is_oscillatory else "time_per_unit_strain"): ts.unit_time,
+                     "zero_velocity_height": self.y0,
+                     "steps": int(self.diagnostics[0]), "solves": int(self.diagnostics[1]),
+                     "cg_iterations": int(self.diagnostics[2]), "max_cg_residual": float(self.diagnostics[3])}
+            t_now = self.state.time if self.state is not None else 0.0
+            progress = {"step": step, "t": t_now, "fraction": t_now / ts.t_end if ts.t_end else 1.0}
+        else:
+            integ = {"type": self.cfg["integrator"]["type"], "dt": sched.dt, unit_key: sched.steps_per_unit,
+                     "total_steps": sched.total_steps, "zero_velocity_height": self.y0}
+            progress = {"step": step, "t": step * sched.dt,
+                        "fraction": step / sched.total_steps if sched.total_steps else 1.0}
         return {
             "rheodem_version": __version__,
             "status": status,
@@ -257,17 +349,13 @@ class Simulation:
                 "n_per_species": [int(c) for c in counts],
                 "packing": self.packing.source,
             },
-            "integrator": {
-                "type": self.cfg["integrator"]["type"],
-                "dt": sched.dt,
-                unit_key: sched.steps_per_unit,
-                "total_steps": sched.total_steps,
-                "zero_velocity_height": self.y0,
-            },
-            "sampling": {"stress_every_steps": sched.sample_every, "frame_every_steps": sched.frame_every,
+            "integrator": integ,
+            "sampling": {"stress_every_steps": None if self.overdamped else sched.sample_every,
+                         "stress_every_time": self.times.sample_dt,
+                         "frame_every_steps": None if self.overdamped else sched.frame_every,
+                         "frame_every_time": self.times.frame_dt,
                          "frames_at_cycle_starts": self.flow.is_oscillatory},
-            "progress": {"step": step, "t": step * sched.dt,
-                         "fraction": step / sched.total_steps if sched.total_steps else 1.0},
+            "progress": progress,
             "started": started,
             "finished": finished,
             "warnings": self.warnings,
@@ -305,7 +393,8 @@ class Simulation:
             st, row0 = self.initial_state()
             log.open(resume_step=None)
             traj.open(resume_step=None)
-            log.append(row0)
+            if row0 is not None:
+                log.append(row0)
             self._frame(traj, st)
             st.save(ckpt)
         self.state = st
@@ -332,14 +421,65 @@ class Simulation:
             raise
         traj.close()
         st.save(ckpt)
-        prog.finish(st.step)
-        done = st.step >= self.schedule.total_steps
+        prog.finish(st.step, value=self._progress_value(st))
+        done = self._done(st)
         self._write_json(self.metadata("finished" if done else "stopped", started,
                                        finished=_now() if done else None, step=st.step))
         return st
 
+    def _done(self, st: State) -> bool:
+        if self.overdamped:
+            return st.time >= self.times.t_end * (1.0 - 1e-12)
+        return st.step >= self.schedule.total_steps
+
+    def _progress_value(self, st: State) -> float:
+        if self.overdamped:
+            return st.time / self.times.unit_time
+        return st.step / self.schedule.steps_per_unit
+
+    def _loop_overdamped(self, st: State, log: StressLog, traj: TrajectoryWriter, ckpt: Path, prog: Progress,
+                         stop_at_step: int | None = None) -> None:
+        ts = self.times
+        chunk = 64
+        last_ckpt = time.perf_counter()
+        interval = self.cfg["output"]["checkpoint_interval"]
+        eps = 1e-12 * ts.sample_dt
+        while True:
+            finished = st.time >= ts.t_end - eps
+            if stop_at_step is not None and st.step >= stop_at_step:
+                break
+            t_stop = ts.t_end
+            if ts.frame_dt > 0:
+                k = np.floor(st.time / ts.frame_dt + 1e-9) + 1
+                t_stop = min(t_stop, k * ts.frame_dt)
+            max_steps = chunk if stop_at_step is None else min(chunk, stop_at_step - st.step)
+            samples = np.zeros((max_steps + 2, N_SAMPLE_COLS))
+            t0 = time.perf_counter()
+            ns = self.advance_to(st, t_stop, max_steps, samples, final_sample=finished)
+            dt_wall = time.perf_counter() - t0
+            if not (np.isfinite(st.position).all() and np.isfinite(st.velocity).all()):
+                raise SimulationError(f"the state became non-finite near t = {st.time:.6g}")
+            log.append(samples[:ns])
+            if finished:
+                break
+            at_frame = ts.frame_dt > 0 and abs(st.time / ts.frame_dt - round(st.time / ts.frame_dt)) < 1e-9
+            if at_frame and st.time < ts.t_end - eps:
+                self._frame(traj, st)
+            now = time.perf_counter()
+            if now - last_ckpt >= interval:
+                st.save(ckpt)
+                self._write_json(self.metadata("running", self._started_from_json(), step=st.step))
+                last_ckpt = now
+            prog.update(st.step, value=self._progress_value(st))
+            if dt_wall > 0:
+                chunk = int(min(max(chunk * min(4.0, 0.5 / dt_wall), 4), 1_000_000))
+        if self._done(st):
+            self._frame(traj, st)
+
     def _loop(self, st: State, log: StressLog, traj: TrajectoryWriter, ckpt: Path, prog: Progress,
               stop_at_step: int | None = None) -> None:
+        if self.overdamped:
+            return self._loop_overdamped(st, log, traj, ckpt, prog, stop_at_step)
         sched = self.schedule
         end = sched.total_steps if stop_at_step is None else min(stop_at_step, sched.total_steps)
         chunk = 256
@@ -379,7 +519,7 @@ class Simulation:
             return _now()
 
     def _frame(self, traj: TrajectoryWriter, st: State) -> None:
-        t = st.step * self.schedule.dt
+        t = st.time if self.overdamped else st.step * self.schedule.dt
         cycle = t / self.flow.period if self.flow.is_oscillatory else 0.0
         traj.write(st.step, st.position, st.velocity, st.omega, st.unwrapped, t, self.flow.strain(t),
                    st.strain_total, self.flow.rate(t), cycle)

@@ -29,6 +29,8 @@ class State:
         nonaffine: (N, 3) non-affine displacement since the last list build.
         max_nonaffine, strain_travel: list-validity bookkeeping.
         strain_total: integral of |gamma_dot| dt since t = 0.
+        time: t (inertial: step * dt); dt_next: the overdamped integrator's next step.
+        For the overdamped integrator ``velocity``/``omega`` are the last solved ones.
     """
 
     step: int
@@ -47,6 +49,8 @@ class State:
     strain_travel: float = 0.0
     strain_total: float = 0.0
     rebuilds: int = 0
+    time: float = 0.0
+    dt_next: float = 0.0
     extra: dict = field(default_factory=dict)
 
     @property
@@ -78,6 +82,6 @@ class State:
                     kw[k] = data[k]
         for k in ("step", "rebuilds"):
             kw[k] = int(kw[k])
-        for k in ("max_nonaffine", "strain_travel", "strain_total"):
+        for k in ("max_nonaffine", "strain_travel", "strain_total", "time", "dt_next"):
             kw[k] = float(kw[k])
         return cls(**kw), meta

@@ -30,21 +30,25 @@ class Progress:
         self._step0: int | None = None
         self._last = 0.0
 
-    def update(self, step: int, force: bool = False) -> None:
+    def update(self, step: int, force: bool = False, value: float | None = None) -> None:
+        """Show progress at ``step``; ``value`` (strain or cycle) defaults to step * scale."""
         if self.quiet:
             return
         now = time.perf_counter()
+        value = step * self.scale if value is None else value
         if self._step0 is None:
             self._step0 = step
+            self._value0 = value
             self._t0 = now
         if not force and now - self._last < self.interval:
             return
         self._last = now
         elapsed = now - self._t0
         rate = (step - self._step0) / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - step) / rate if rate > 0 else float("inf")
-        pct = 100.0 * step / self.total if self.total else 100.0
-        msg = (f"{self.label} {step * self.scale:.3f}/{self.end_value:g} ({pct:5.1f}%) | "
+        speed = (value - self._value0) / elapsed if elapsed > 0 else 0.0
+        eta = (self.end_value - value) / speed if speed > 0 else float("inf")
+        pct = 100.0 * value / self.end_value if self.end_value else 100.0
+        msg = (f"{self.label} {value:.3f}/{self.end_value:g} ({pct:5.1f}%) | "
                f"{rate:,.0f} steps/s | ETA {_hms(eta)}")
         if self.tty:
             self.stream.write("\r" + msg + "   ")
@@ -52,10 +56,10 @@ class Progress:
             self.stream.write(msg + "\n")
         self.stream.flush()
 
-    def finish(self, step: int) -> None:
+    def finish(self, step: int, value: float | None = None) -> None:
         if self.quiet:
             return
-        self.update(step, force=True)
+        self.update(step, force=True, value=value)
         if self.tty:
             self.stream.write("\n")
         self.stream.flush()

@@ -31,7 +31,7 @@ def split_samples(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     total = tens.sum(axis=1)
     sym = 0.5 * (total + np.swapaxes(total, 1, 2))
     six = np.stack([sym[:, 0, 0], sym[:, 1, 1], sym[:, 2, 2], sym[:, 0, 1], sym[:, 0, 2], sym[:, 1, 2]], axis=1)
-    sxy_c = tens[:, :, 0, 1]
+    sxy_c = 0.5 * (tens[:, :, 0, 1] + tens[:, :, 1, 0])  # symmetrised, so they add up to sxy
     n_con = stats[:, 2]
     mean_ov = np.where(n_con > 0, stats[:, 3] / np.maximum(n_con, 1), 0.0)
     stats_out = np.column_stack([stats[:, 0], stats[:, 1], stats[:, 2], mean_ov, stats[:, 4]])

@@ -1,0 +1,474 @@
+"""Running a sweep's cases on dask.distributed.
+
+Layout of a sweep directory (see docs/SWEEPS.md)::
+
+    SWEEP_DIR/
+      sweep.json                 status of the last sweep run: counts, one entry per case
+      cases/<hash>/case.json     the case: hash, swept parameters, resolved configuration
+      cases/<hash>/outcome.json  what the last attempt did: status, action, error, times
+      cases/<hash>/run.json ...  the run directory of the case (docs/OUTPUTS.md)
+
+What happens to a case (:func:`inspect_case`, decided again by the worker):
+
+- ``run.json`` says ``finished`` -> skipped (not even sent to the cluster);
+- a checkpoint exists (run interrupted, stopped, or killed) -> resumed from it;
+- it failed before (``run.json`` or ``outcome.json`` say ``failed``) -> kept as failed,
+  unless ``retry_failed``, which starts it again from scratch;
+- otherwise -> started.
+
+A failing case is recorded (``outcome.json``, ``sweep.json``, and ``run.json``/``error.txt``
+written by the engine) and never stops the others: :func:`run_case` catches every
+exception, and a worker that dies is recorded by the client. The worker function
+:func:`run_case` is module-level (picklable) and imports the engine only when called,
+after setting ``NUMBA_NUM_THREADS=1`` unless the worker's environment sets it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import IO, Any, Callable
+
+from rheodem.sweep.spec import Case, SweepError, SweepSpec, canonical_json
+
+__all__ = ["CASE_FILE", "OUTCOME_FILE", "STATUS_FILE", "RUN_FILES", "SweepResult", "SweepProgress",
+           "case_directory", "prepare_case", "inspect_case", "run_case", "run_sweep", "start_local_cluster",
+           "WORKER_ENV"]
+
+CASE_FILE = "case.json"
+OUTCOME_FILE = "outcome.json"
+STATUS_FILE = "sweep.json"
+#: Files of a run directory, removed before a failed case is started again.
+RUN_FILES = ("run.json", "run.json.tmp", "stress.csv", "stress_tensors.csv", "trajectory.gsd",
+             "checkpoint.npz", "error.txt")
+#: Environment of the workers of a local cluster: one thread per case.
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1"}
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    """Write JSON atomically (temporary file, then rename)."""
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=2, allow_nan=False, default=str) + "\n")
+    tmp.replace(path)
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def case_directory(sweep_dir: str | Path, case_hash: str) -> Path:
+    """``SWEEP_DIR/cases/<hash>``."""
+    return Path(sweep_dir) / "cases" / case_hash
+
+
+def prepare_case(sweep_dir: str | Path, case: Case, spec: SweepSpec | None = None) -> Path:
+    """Create the case directory and write ``case.json``; returns the directory.
+
+    Raises:
+        SweepError: the directory already holds a case of a different configuration
+            (impossible unless files were edited or moved by hand).
+    """
+    d = case_directory(sweep_dir, case.hash)
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / CASE_FILE
+    old = _read_json(path)
+    if old is not None and canonical_json(old.get("config")) != canonical_json(case.config):
+        raise SweepError(f"{d}: holds a case of a different configuration; refusing to mix results")
+    doc = {
+        "hash": case.hash,
+        "index": case.index,
+        "params": case.params,
+        "config": case.config,
+        "sweep": None if spec is None else spec.name,
+        "sweep_file": None if spec is None else str(spec.path),
+        "base": None if spec is None else str(spec.base_path),
+        "created": (old or {}).get("created") or _now(),
+    }
+    _write_json(path, doc)
+    return d
+
+
+def inspect_case(case_dir: str | Path, config: dict[str, Any] | None = None) -> str:
+    """State of a case directory.
+
+    Returns:
+        ``"finished"``, ``"resume"`` (has a checkpoint), ``"failed"``, ``"conflict"``
+        (``run.json`` holds a different configuration than ``config``) or ``"new"``.
+    """
+    d = Path(case_dir)
+    meta = _read_json(d / "run.json")
+    if meta is not None:
+        if config is not None and canonical_json(meta.get("config")) != canonical_json(config):
+            return "conflict"
+        status = meta.get("status")
+        if status == "finished":
+            return "finished"
+        if status == "failed":
+            return "failed"
+        if (d / "checkpoint.npz").exists():
+            return "resume"
+        return "new"
+    outcome = _read_json(d / OUTCOME_FILE)
+    if outcome is not None and outcome.get("status") == "failed":
+        return "failed"
+    return "new"
+
+
+def _error_of(case_dir: Path) -> str | None:
+    """The recorded error of a failed case (outcome.json, else run.json)."""
+    for name in (OUTCOME_FILE, "run.json"):
+        doc = _read_json(case_dir / name)
+        if doc and doc.get("error"):
+            return str(doc["error"])
+    return None
+
+
+def run_case(case_dir: str, config: dict[str, Any], retry_failed: bool = False) -> dict[str, Any]:
+    """Run one case in its directory (the dask task); never raises for a failing case.
+
+    Args:
+        case_dir: the case directory (``SWEEP_DIR/cases/<hash>``, with ``case.json``).
+        config: the resolved configuration.
+        retry_failed: start a failed case again from scratch.
+
+    Returns:
+        The outcome, also written to ``outcome.json``: ``hash``, ``status``
+        (``"finished"``, ``"failed"`` or ``"stopped"``), ``action`` (``"skipped"``,
+        ``"started"``, ``"resumed"``, ``"restarted"`` or ``"kept"``), ``error``,
+        ``compute_seconds`` (wall time inside the engine), ``cpu_seconds``,
+        ``started``, ``finished``, ``host``, ``pid``.
+    """
+    for key, value in WORKER_ENV.items():
+        os.environ.setdefault(key, value)
+    d = Path(case_dir)
+    state = inspect_case(d, config)
+    out: dict[str, Any] = {"hash": d.name, "status": None, "action": None, "error": None,
+                           "compute_seconds": 0.0, "cpu_seconds": 0.0, "started": _now(), "finished": None,
+                           "host": socket.gethostname(), "pid": os.getpid()}
+    if state == "finished":
+        out.update(status="finished", action="skipped", finished=_now())
+        return out  # outcome.json of the run that finished it stays
+    if state == "conflict":
+        out.update(status="failed", action="kept", finished=_now(),
+                   error=f"{d}/run.json holds a run of a different configuration; not touched")
+        _write_json(d / OUTCOME_FILE, out)
+        return out
+    if state == "failed" and not retry_failed:
+        out.update(status="failed", action="kept", error=_error_of(d), finished=_now())
+        return out
+    if state == "failed":
+        for name in RUN_FILES:
+            (d / name).unlink(missing_ok=True)
+        action, resume = "restarted", False
+    elif state == "resume":
+        action, resume = "resumed", True
+    else:
+        for name in RUN_FILES:  # leftovers of an attempt that died before its first checkpoint
+            (d / name).unlink(missing_ok=True)
+        action, resume = "started", False
+    out["action"] = action
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        from rheodem.simulation import Simulation
+
+        sim = Simulation(config, d, config_path=str(d / CASE_FILE), quiet=True)
+        sim.run(resume=resume)
+        meta = _read_json(d / "run.json") or {}
+        out["status"] = "finished" if meta.get("status") == "finished" else str(meta.get("status", "stopped"))
+    except Exception as exc:  # recorded, never fatal for the sweep
+        out["status"] = "failed"
+        out["error"] = f"{type(exc).__name__}: {exc}"
+        out["traceback"] = traceback.format_exc()
+    out["compute_seconds"] = time.perf_counter() - t0
+    out["cpu_seconds"] = time.process_time() - c0
+    out["finished"] = _now()
+    _write_json(d / OUTCOME_FILE, out)
+    return out
+
+
+# ---------------------------------------------------------------------- progress
+def _hms(seconds: float | None) -> str:
+    if seconds is None or seconds != seconds or seconds == float("inf"):
+        return "--:--:--"
+    s = int(seconds + 0.5)
+    return f"{s // 3600:d}:{(s % 3600) // 60:02d}:{s % 60:02d}"
+
+
+class SweepProgress:
+    """Live sweep progress: ``cases 12/40 done (3 skipped) | 2 running | 1 failed | ETA 0:41:10``.
+
+    On a terminal the line is redrawn in place; otherwise a line is printed when the
+    counts change (at most every ``interval`` seconds, and at every completion).
+
+    Args:
+        total: number of cases; skipped: cases not run again (finished, or failed and kept).
+        stream: where to write (stderr); quiet: print nothing.
+    """
+
+    def __init__(self, total: int, skipped: int = 0, stream: IO[str] | None = None, quiet: bool = False,
+                 interval: float = 1.0):
+        self.total = total
+        self.skipped = skipped
+        self.stream = stream or sys.stderr
+        self.quiet = quiet
+        self.interval = interval
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._last_msg = ""
+        self._last_time = 0.0
+
+    @staticmethod
+    def eta(elapsed: float, completed: int, remaining: int) -> float | None:
+        """Remaining time from the throughput so far (None before the first completion)."""
+        if completed <= 0:
+            return None
+        return elapsed / completed * remaining
+
+    def message(self, done: int, running: int, failed: int, eta: float | None) -> str:
+        skipped = f" ({self.skipped} from before)" if self.skipped else ""
+        return (f"cases {done}/{self.total} done{skipped} | {running} running | {failed} failed | "
+                f"ETA {_hms(eta)}")
+
+    def update(self, done: int, running: int, failed: int, eta: float | None, force: bool = False) -> str:
+        """Show the counts (``done`` includes failed and skipped cases); returns the line."""
+        msg = self.message(done, running, failed, eta)
+        if self.quiet:
+            return msg
+        now = time.perf_counter()
+        if self.tty:
+            if force or now - self._last_time >= self.interval:
+                self.stream.write("\r" + msg + "   ")
+                self.stream.flush()
+                self._last_time = now
+        else:
+            counts = msg.rsplit(" | ETA", 1)[0]
+            if force or (counts != self._last_msg and now - self._last_time >= self.interval):
+                self.stream.write(msg + "\n")
+                self.stream.flush()
+                self._last_msg, self._last_time = counts, now
+        return msg
+
+    def close(self) -> None:
+        if not self.quiet and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# ---------------------------------------------------------------------- sweep
+@dataclass
+class SweepResult:
+    """What a sweep run did.
+
+    Attributes:
+        sweep_dir: the sweep directory.
+        outcomes: case hash -> outcome (:func:`run_case`), in case order.
+        wall_seconds: from the start of :func:`run_sweep` to its end.
+        startup_seconds: time to start (or connect to) the cluster.
+        n_workers: workers the cases ran on (0 when nothing had to run).
+    """
+
+    sweep_dir: Path
+    outcomes: dict[str, dict[str, Any]] = field(default_factory=dict)
+    wall_seconds: float = 0.0
+    startup_seconds: float = 0.0
+    n_workers: int = 0
+
+    def count(self, status: str | None = None, action: str | None = None) -> int:
+        """Number of cases with this status and/or action."""
+        return sum(1 for o in self.outcomes.values()
+                   if (status is None or o.get("status") == status) and (action is None or o.get("action") == action))
+
+    @property
+    def failed(self) -> list[str]:
+        """Hashes of the failed cases."""
+        return [h for h, o in self.outcomes.items() if o.get("status") == "failed"]
+
+    @property
+    def compute_seconds(self) -> float:
+        """Sum of the engine time of the cases run in this sweep."""
+        return float(sum(o.get("compute_seconds") or 0.0 for o in self.outcomes.values()))
+
+    @property
+    def ok(self) -> bool:
+        """Every case finished."""
+        return all(o.get("status") == "finished" for o in self.outcomes.values())
+
+
+def start_local_cluster(n_workers: int):
+    """A ``LocalCluster`` of ``n_workers`` single-threaded worker processes (one case each).
+
+    The workers get :data:`WORKER_ENV` (``NUMBA_NUM_THREADS=1`` ...) and no dashboard.
+    """
+    import logging
+
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, env=dict(WORKER_ENV),
+                        dashboard_address=None, silence_logs=logging.ERROR)
+
+
+def _status_doc(spec: SweepSpec, sweep_dir: Path, outcomes: dict[str, dict[str, Any]], started: str,
+                finished: str | None, n_workers: int, scheduler: str | None) -> dict[str, Any]:
+    counts: dict[str, int] = {"total": len(spec.cases), "finished": 0, "failed": 0, "running": 0, "pending": 0}
+    cases = []
+    for case in spec.cases:
+        o = outcomes.get(case.hash)
+        status = "pending" if o is None else (o.get("status") or "running")
+        counts[status] = counts.get(status, 0) + 1
+        cases.append({"hash": case.hash, "index": case.index, "params": case.params, "status": status,
+                      "action": None if o is None else o.get("action"),
+                      "error": None if o is None else o.get("error"),
+                      "compute_seconds": None if o is None else o.get("compute_seconds")})
+    return {"sweep": spec.name, "sweep_file": str(spec.path), "base": str(spec.base_path),
+            "description": spec.description, "swept_keys": spec.swept_keys, "sweep_dir": str(sweep_dir),
+            "scheduler": scheduler, "n_workers": n_workers, "started": started, "updated": _now(),
+            "finished": finished, "counts": counts, "cases": cases}
+
+
+def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler: str | None = None,
+              workers: int | None = None, retry_failed: bool = False, quiet: bool = False,
+              stream: IO[str] | None = None, refresh: float = 1.0, client: Any = None,
+              on_update: Callable[[str], None] | None = None) -> SweepResult:
+    """Run every case of a sweep on dask.distributed; returns what happened.
+
+    Args:
+        spec: the loaded sweep (:func:`rheodem.sweep.spec.load_sweep`).
+        sweep_dir: output directory (default: next to the sweep file, named after it).
+        scheduler: address of a running dask scheduler (``tcp://host:8786``); None
+            starts a local cluster of ``workers`` single-threaded processes.
+        workers: local cluster: number of workers (default: the number of cores, at most
+            the number of cases to run). With ``scheduler``: wait until that many
+            workers are connected before submitting.
+        retry_failed: start failed cases again (default: keep them as failed).
+        quiet: no progress display (on ``stream``, default stderr).
+        refresh: seconds between progress updates.
+        client: an existing ``distributed.Client`` to use (then neither ``scheduler``
+            nor ``workers`` start anything).
+        on_update: called with each progress line (for tests and GUIs).
+
+    Failures of single cases are recorded and counted, never raised. ``sweep.json``
+    is rewritten after every completed case.
+    """
+    t_start = time.perf_counter()
+    started = _now()
+    sweep_dir = Path(sweep_dir) if sweep_dir is not None else spec.default_dir()
+    sweep_dir.mkdir(parents=True, exist_ok=True)
+    (sweep_dir / "cases").mkdir(exist_ok=True)
+    result = SweepResult(sweep_dir=sweep_dir.resolve())
+    todo: list[Case] = []
+    for case in spec.cases:
+        d = prepare_case(sweep_dir, case, spec)
+        state = inspect_case(d, case.config)
+        if state == "finished":
+            result.outcomes[case.hash] = {"hash": case.hash, "status": "finished", "action": "skipped",
+                                          "error": None, "compute_seconds": 0.0}
+        elif state == "failed" and not retry_failed:
+            result.outcomes[case.hash] = {"hash": case.hash, "status": "failed", "action": "kept",
+                                          "error": _error_of(d), "compute_seconds": 0.0}
+        else:
+            todo.append(case)
+    status_path = sweep_dir / STATUS_FILE
+    n_skipped = len(result.outcomes)
+    progress = SweepProgress(len(spec.cases), skipped=n_skipped, stream=stream, quiet=quiet, interval=refresh)
+
+    def save(finished: str | None = None) -> None:
+        _write_json(status_path, _status_doc(spec, result.sweep_dir, result.outcomes, started, finished,
+                                             result.n_workers, scheduler))
+
+    def show(running: int, eta: float | None, force: bool = False) -> None:
+        n_failed = sum(1 for o in result.outcomes.values() if o.get("status") == "failed")
+        line = progress.update(len(result.outcomes), running, n_failed, eta, force=force)
+        if on_update is not None:
+            on_update(line)
+
+    save()
+    if not todo:
+        show(0, 0.0, force=True)
+        progress.close()
+        save(_now())
+        result.wall_seconds = time.perf_counter() - t_start
+        return result
+
+    from distributed import Client, wait
+
+    cluster = None
+    own_client = client is None
+    t0 = time.perf_counter()
+    try:
+        if client is None:
+            if scheduler:
+                client = Client(scheduler, timeout="30s")
+                if workers:
+                    client.wait_for_workers(workers, timeout=600)
+            else:
+                n = max(1, min(workers or (os.cpu_count() or 1), len(todo)))
+                cluster = start_local_cluster(n)
+                client = Client(cluster)
+        result.n_workers = len(client.nthreads())
+        result.startup_seconds = time.perf_counter() - t0
+        futures = {}
+        for case in todo:
+            fut = client.submit(run_case, str(case_directory(sweep_dir, case.hash).resolve()), case.config,
+                                retry_failed, key=f"rheodem-case-{case.hash}", pure=False)
+            futures[fut] = case
+        keys = {f.key for f in futures}
+        t_submit = time.perf_counter()
+        pending = set(futures)
+        n_run_done = 0
+        show(0, None, force=True)
+        while pending:
+            try:
+                done, pending = wait(pending, timeout=refresh, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            for fut in done:
+                case = futures[fut]
+                try:
+                    outcome = fut.result()
+                except Exception as exc:  # the worker died (KilledWorker) or the task was lost
+                    outcome = {"hash": case.hash, "status": "failed", "action": "lost",
+                               "error": f"{type(exc).__name__}: {exc}", "compute_seconds": 0.0,
+                               "finished": _now()}
+                    _write_json(case_directory(sweep_dir, case.hash) / OUTCOME_FILE, outcome)
+                result.outcomes[case.hash] = outcome
+                n_run_done += 1
+                fut.release()
+            try:
+                running = sum(1 for ks in client.processing().values() for k in ks if k in keys)
+            except Exception:  # scheduler unreachable for a moment: show what we know
+                running = 0
+            try:
+                slots = sum(client.nthreads().values())
+            except Exception:
+                slots = len(pending)
+            running = min(running, len(pending), slots)
+            eta = progress.eta(time.perf_counter() - t_submit, n_run_done, len(pending))
+            show(running, eta, force=bool(done))
+            if done:
+                save()
+        show(0, 0.0, force=True)
+    finally:
+        progress.close()
+        if own_client and client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+        # order the outcomes as the cases
+        result.outcomes = {c.hash: result.outcomes[c.hash] for c in spec.cases if c.hash in result.outcomes}
+        save(_now() if len(result.outcomes) == len(spec.cases) else None)
+        result.wall_seconds = time.perf_counter() - t_start
+    return result
