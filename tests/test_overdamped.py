@@ -8,7 +8,7 @@ import pytest
 
 from rheodem.forces.lubrication import coefficient_table
 from rheodem.forces.pairs import N_STATS, pair_forces
-from rheodem.integrators.overdamped import (G_ACTIVE, MODE_STICK, N_GEO, block_preconditioner, pcg,
+from rheodem.integrators.overdamped import (G_ACTIVE, MODE_STICK, N_GEO, active_pairs, block_preconditioner, pcg,
                                             prepare_step, resistance_matvec, right_hand_side)
 from rheodem.neighbors import build_pairs
 from rheodem.packing import random_packing
@@ -50,7 +50,7 @@ def _dense(s):
     for k in range(6 * n):
         e = np.zeros((n, 6))
         e.flat[k] = 1.0
-        resistance_matvec(e, s["geo"], s["pi"], s["pj"], s["sd"], out)
+        resistance_matvec(e, s["geo"], active_pairs(s["geo"], s["pi"], s["pj"]), s["sd"], out)
         R[:, k] = out.ravel()
     return R
 
@@ -77,7 +77,7 @@ def test_linear_pair_terms_equal_the_lubrication_kernel():
     rng = np.random.default_rng(0)
     U = rng.normal(size=(n, 6))
     out = np.zeros((n, 6))
-    resistance_matvec(U, s["geo"], s["pi"], s["pj"], s["sd"], out)
+    resistance_matvec(U, s["geo"], active_pairs(s["geo"], s["pi"], s["pj"]), s["sd"], out)
     cfg = small_config(contact={"friction": 0.0, "kn": 1e-300})
     prm = pair_parameters(cfg)
     f = -s["sd"][:, :3] * U[:, :3]
@@ -100,9 +100,9 @@ def test_solve_satisfies_force_balance():
     inv = np.zeros((n, 6, 6))
     block_preconditioner(s["geo"], s["pi"], s["pj"], s["sd"], inv)
     U = np.zeros((n, 6))
-    it, res = pcg(U, b, s["geo"], s["pi"], s["pj"], s["sd"], inv, 1e-10, 10000)
+    it, res = pcg(U, b, s["geo"], active_pairs(s["geo"], s["pi"], s["pj"]), s["sd"], inv, 1e-10, 10000)
     out = np.zeros((n, 6))
-    resistance_matvec(U, s["geo"], s["pi"], s["pj"], s["sd"], out)
+    resistance_matvec(U, s["geo"], active_pairs(s["geo"], s["pi"], s["pj"]), s["sd"], out)
     assert res <= 1e-10
     # total force and torque on every particle (drag + pairs + explicit) vanish
     assert np.abs(out - b).max() <= 1e-9 * np.abs(b).max()
@@ -145,7 +145,7 @@ def test_pair_under_constant_force_follows_the_lubrication_law():
         prepare_step(pos, radius, np.zeros(2, np.int64), coef, pi, pj, np.zeros((1, 3)), np.zeros(1, np.int8),
                      L, L, L, 0.0, dt, prm, geo, mode, ft)
         block_preconditioner(geo, pi, pj, sd, inv)
-        pcg(U, b, geo, pi, pj, sd, inv, 1e-12, 100)
+        pcg(U, b, geo, active_pairs(geo, pi, pj), sd, inv, 1e-12, 100)
         pos[:, 2] += U[:, 2] * dt
         t += dt
         h = pos[1, 2] - pos[0, 2] - 2.0
@@ -221,3 +221,13 @@ def test_inertial_converges_to_overdamped_as_stokes_number_vanishes(tmp_path):
         errs.append(np.abs(d["sxy"][late] - ref["sxy"][late]).max() / np.abs(ref["sxy"][late]).max())
     assert errs[1] < 0.6 * errs[0]
     assert errs[1] < 0.05
+
+
+def test_assembled_matrix_equals_matrix_free_operator():
+    from rheodem.integrators.overdamped import assemble_matrix
+    import scipy.sparse as sp
+    s = _system()
+    n = len(s["pos"])
+    r, c, v = assemble_matrix(s["geo"], active_pairs(s["geo"], s["pi"], s["pj"]), s["sd"])
+    R = sp.coo_matrix((v, (r, c)), shape=(6 * n, 6 * n)).toarray()
+    assert np.allclose(R, _dense(s), rtol=1e-12, atol=1e-12 * np.abs(R).max())

@@ -19,6 +19,9 @@ COMMANDS: dict[str, str] = {
     "analyze": "rheodem.analysis.commands",
     "report": "rheodem.analysis.commands",
     "experiment": "rheodem.experiment.commands",
+    "sweep": "rheodem.sweep.commands",
+    "collect": "rheodem.sweep.commands",
+    "figure": "rheodem.sweep.commands",
 }
 
 

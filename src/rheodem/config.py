@@ -126,7 +126,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                             "crossed in one step", 0.0, 1.0, lo_open=True),
         "max_strain_step": Field("float", 5.0e-3, "overdamped: largest strain increment per step",
                                  0.0, 1.0, lo_open=True),
-        "cg_tolerance": Field("float", 1.0e-8, "overdamped: relative residual of the conjugate-gradient solve",
+        "cg_tolerance": Field("float", 1.0e-6, "overdamped: relative residual |b - R U| / |b| of the conjugate-gradient "
+                                               "solve (1e-6 changes stresses by ~4e-7 relative to 1e-10)",
                               0.0, 1e-2, lo_open=True),
         "cg_max_iterations": Field("int", 5000, "overdamped: iteration cap of the solve", 10, 10_000_000),
         "offset_lag": Field("bool", False, "evaluate forces with the previous step's Lees–Edwards offset, "

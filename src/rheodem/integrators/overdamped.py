@@ -131,18 +131,36 @@ def _pair_linear(g, vx, vy, vz, wix, wiy, wiz, wjx, wjy, wjz):
 
 
 @nb.njit(cache=True)
-def resistance_matvec(U, geo, pair_i, pair_j, stokes_diag, out):
-    """``out = R U`` for U (N, 6) = (u, w): Stokes drag + every linear pair term."""
+def active_pairs(geo, pair_i, pair_j):
+    """Compact list of the pairs in range: (index into the list, i, j)."""
+    m = 0
+    for p in range(geo.shape[0]):
+        if geo[p, G_ACTIVE] != 0.0:
+            m += 1
+    act = np.empty((m, 3), np.int64)
+    m = 0
+    for p in range(geo.shape[0]):
+        if geo[p, G_ACTIVE] != 0.0:
+            act[m, 0] = p
+            act[m, 1] = pair_i[p]
+            act[m, 2] = pair_j[p]
+            m += 1
+    return act
+
+
+@nb.njit(cache=True)
+def resistance_matvec(U, geo, act, stokes_diag, out):
+    """``out = R U`` for U (N, 6) = (u, w): Stokes drag + every linear pair term.
+
+    ``act`` is :func:`active_pairs` of the step."""
     n = U.shape[0]
     for i in range(n):
         for c in range(6):
             out[i, c] = stokes_diag[i, c] * U[i, c]
-    for p in range(pair_i.shape[0]):
-        g = geo[p]
-        if g[G_ACTIVE] == 0.0:
-            continue
-        i = pair_i[p]
-        j = pair_j[p]
+    for m in range(act.shape[0]):
+        g = geo[act[m, 0]]
+        i = act[m, 1]
+        j = act[m, 2]
         fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz = _pair_linear(
             g, U[i, 0] - U[j, 0], U[i, 1] - U[j, 1], U[i, 2] - U[j, 2],
             U[i, 3], U[i, 4], U[i, 5], U[j, 3], U[j, 4], U[j, 5])
@@ -201,6 +219,7 @@ def block_preconditioner(geo, pair_i, pair_j, stokes_diag, inv_blocks):
         _add_self_block(blocks[pair_j[p]], -1.0, xa, g[G_YA], -g[G_YBJI], g[G_YCJJ], kt, g[G_AJ],
                         g[G_NX], g[G_NY], g[G_NZ])
     L = np.zeros((6, 6))
+    y = np.zeros(6)
     for i in range(n):
         a = blocks[i]
         # Cholesky a = L L^T
@@ -215,7 +234,6 @@ def block_preconditioner(geo, pair_i, pair_j, stokes_diag, inv_blocks):
                     L[r, c] = s / L[c, c]
         # inverse: solve L L^T X = I column by column
         for col in range(6):
-            y = np.zeros(6)
             for r in range(6):
                 s = 1.0 if r == col else 0.0
                 for k in range(r):
@@ -238,8 +256,17 @@ def _apply_prec(inv_blocks, r, z):
             z[i, a] = s
 
 
+@nb.njit(cache=True, inline="always")
+def _dot(a, b):
+    s = 0.0
+    for i in range(a.shape[0]):
+        for c in range(6):
+            s += a[i, c] * b[i, c]
+    return s
+
+
 @nb.njit(cache=True)
-def pcg(U, b, geo, pair_i, pair_j, stokes_diag, inv_blocks, rtol, maxiter):
+def pcg(U, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter):
     """Preconditioned conjugate gradient for R U = b, starting from U (updated in place).
 
     Returns (iterations, relative residual |b - R U| / |b|)."""
@@ -247,7 +274,7 @@ def pcg(U, b, geo, pair_i, pair_j, stokes_diag, inv_blocks, rtol, maxiter):
     r = np.empty((n, 6))
     z = np.empty((n, 6))
     q = np.empty((n, 6))
-    resistance_matvec(U, geo, pair_i, pair_j, stokes_diag, q)
+    resistance_matvec(U, geo, act, stokes_diag, q)
     bnorm = 0.0
     for i in range(n):
         for c in range(6):
@@ -258,22 +285,24 @@ def pcg(U, b, geo, pair_i, pair_j, stokes_diag, inv_blocks, rtol, maxiter):
         bnorm = 1.0
     _apply_prec(inv_blocks, r, z)
     d = z.copy()
-    rz = np.sum(r * z)
+    rz = _dot(r, z)
     it = 0
-    res = np.sqrt(np.sum(r * r)) / bnorm
+    res = np.sqrt(_dot(r, r)) / bnorm
     while res > rtol and it < maxiter:
-        resistance_matvec(d, geo, pair_i, pair_j, stokes_diag, q)
-        alpha = rz / np.sum(d * q)
+        resistance_matvec(d, geo, act, stokes_diag, q)
+        alpha = rz / _dot(d, q)
+        rr = 0.0
         for i in range(n):
             for c in range(6):
                 U[i, c] += alpha * d[i, c]
                 r[i, c] -= alpha * q[i, c]
-        res = np.sqrt(np.sum(r * r)) / bnorm
+                rr += r[i, c] * r[i, c]
+        res = np.sqrt(rr) / bnorm
         it += 1
         if res <= rtol:
             break
         _apply_prec(inv_blocks, r, z)
-        rz_new = np.sum(r * z)
+        rz_new = _dot(r, z)
         beta = rz_new / rz
         rz = rz_new
         for i in range(n):
@@ -694,10 +723,11 @@ def advance_overdamped(pos, U, unwrapped, radius, species, coef, prm, adapt, sto
             diag[D_REBUILDS] += 1
         prepare_step(pos, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz, delta, dt, prm,
                      geo, mode, ft_applied)
+        act = active_pairs(geo, pair_i, pair_j)
         for attempt in range(3):
             right_hand_side(pos, radius, pair_i, pair_j, geo, ft_applied, prm, ly, rate, y0, stokes_diag, b)
             block_preconditioner(geo, pair_i, pair_j, stokes_diag, inv_blocks)
-            it, res = pcg(U, b, geo, pair_i, pair_j, stokes_diag, inv_blocks, rtol, maxiter)
+            it, res = pcg(U, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter)
             diag[D_SOLVES] += 1
             diag[D_ITERS] += it
             if res > diag[D_RESID]:
@@ -781,3 +811,43 @@ def advance_overdamped(pos, U, unwrapped, radius, species, coef, prm, adapt, sto
         diag[D_STEPS] += 1
     # a sample due exactly at t_stop is taken by the next call (or the final evaluation)
     return pair_i, pair_j, xi, fric, max_na, travel, strain_total, t, dt_next, step, n_samples
+
+
+@nb.njit(cache=True)
+def assemble_matrix(geo, act, stokes_diag):
+    """The resistance matrix R as COO triplets (rows, cols, values), 6N x 6N.
+
+    For the direct-solver comparison and tests; the time loop never forms it."""
+    n = stokes_diag.shape[0]
+    m = act.shape[0]
+    nnz = 6 * n + 144 * m
+    rows = np.empty(nnz, np.int64)
+    cols = np.empty(nnz, np.int64)
+    vals = np.empty(nnz)
+    q = 0
+    for i in range(n):
+        for c in range(6):
+            rows[q] = 6 * i + c
+            cols[q] = 6 * i + c
+            vals[q] = stokes_diag[i, c]
+            q += 1
+    e = np.zeros(12)
+    for k in range(m):
+        g = geo[act[k, 0]]
+        i = act[k, 1]
+        j = act[k, 2]
+        base = (6 * i, 6 * i + 3, 6 * j, 6 * j + 3)  # u_i, w_i, u_j, w_j
+        for col in range(12):
+            e[:] = 0.0
+            e[col] = 1.0
+            # e = (u_i, w_i, u_j, w_j); v = u_i - u_j
+            fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz = _pair_linear(
+                g, e[0] - e[6], e[1] - e[7], e[2] - e[8], e[3], e[4], e[5], e[9], e[10], e[11])
+            gen = (fx, fy, fz, tix, tiy, tiz, -fx, -fy, -fz, tjx, tjy, tjz)
+            cidx = base[col // 3] + col % 3
+            for r in range(12):
+                rows[q] = base[r // 3] + r % 3
+                cols[q] = cidx
+                vals[q] = -gen[r]
+                q += 1
+    return rows, cols, vals

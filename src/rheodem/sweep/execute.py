@@ -13,7 +13,8 @@ What happens to a case (:func:`inspect_case`, decided again by the worker):
 - ``run.json`` says ``finished`` -> skipped (not even sent to the cluster);
 - a checkpoint exists (run interrupted, stopped, or killed) -> resumed from it;
 - it failed before (``run.json`` or ``outcome.json`` say ``failed``) -> kept as failed,
-  unless ``retry_failed``, which starts it again from scratch;
+  unless ``retry_failed``, which starts it again from scratch (a case whose worker was
+  lost -- killed, preempted -- is not a failure of the case: it is resumed);
 - otherwise -> started.
 
 A failing case is recorded (``outcome.json``, ``sweep.json``, and ``run.json``/``error.txt``
@@ -112,20 +113,18 @@ def inspect_case(case_dir: str | Path, config: dict[str, Any] | None = None) -> 
     """
     d = Path(case_dir)
     meta = _read_json(d / "run.json")
-    if meta is not None:
-        if config is not None and canonical_json(meta.get("config")) != canonical_json(config):
-            return "conflict"
-        status = meta.get("status")
-        if status == "finished":
-            return "finished"
-        if status == "failed":
-            return "failed"
-        if (d / "checkpoint.npz").exists():
-            return "resume"
-        return "new"
+    if meta is not None and config is not None and canonical_json(meta.get("config")) != canonical_json(config):
+        return "conflict"
+    if meta is not None and meta.get("status") == "finished":
+        return "finished"
     outcome = _read_json(d / OUTCOME_FILE)
-    if outcome is not None and outcome.get("status") == "failed":
+    # a case whose worker was lost (killed, preempted) is not a failure of the case: resume it
+    if outcome is not None and outcome.get("status") == "failed" and outcome.get("action") != "lost":
         return "failed"
+    if meta is not None and meta.get("status") == "failed":
+        return "failed"
+    if meta is not None and (d / "checkpoint.npz").exists():
+        return "resume"
     return "new"
 
 
@@ -151,7 +150,7 @@ def run_case(case_dir: str, config: dict[str, Any], retry_failed: bool = False) 
         (``"finished"``, ``"failed"`` or ``"stopped"``), ``action`` (``"skipped"``,
         ``"started"``, ``"resumed"``, ``"restarted"`` or ``"kept"``), ``error``,
         ``compute_seconds`` (wall time inside the engine), ``cpu_seconds``,
-        ``started``, ``finished``, ``host``, ``pid``.
+        ``started``, ``finished``, ``host``, ``pid``, ``numba_threads``.
     """
     for key, value in WORKER_ENV.items():
         os.environ.setdefault(key, value)
@@ -159,7 +158,8 @@ def run_case(case_dir: str, config: dict[str, Any], retry_failed: bool = False) 
     state = inspect_case(d, config)
     out: dict[str, Any] = {"hash": d.name, "status": None, "action": None, "error": None,
                            "compute_seconds": 0.0, "cpu_seconds": 0.0, "started": _now(), "finished": None,
-                           "host": socket.gethostname(), "pid": os.getpid()}
+                           "host": socket.gethostname(), "pid": os.getpid(),
+                           "numba_threads": os.environ.get("NUMBA_NUM_THREADS")}
     if state == "finished":
         out.update(status="finished", action="skipped", finished=_now())
         return out  # outcome.json of the run that finished it stays

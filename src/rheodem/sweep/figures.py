@@ -12,7 +12,7 @@ directories, or ``results.csv`` files read back), so the committed tables of
   relative-viscosity parts of eta_R in SS, of eta' in OS) of representative cases -- the
   lowest, middle and highest Sr of each (kind, flow) -- as grouped bars with errors.
 - ``gaps`` (Fig. 4): surface-gap histograms of the OS cases of one kind on a grid
-  (rows: gamma0; columns: increasing Sr), seeds pooled, with the median <h> (dashed red)
+  (rows: gamma0, and size ratio when swept; columns: increasing Sr), seeds pooled, with the median <h> (dashed red)
   and the mean SS median <h>_SS (dotted grey).
 - ``median-gap`` (Fig. 5): median gaps of OS cases against Sr, repulsive (circles) and
   adhesive (stars), with <h>_SS dashed.
@@ -35,7 +35,7 @@ import numpy as np
 
 from rheodem.config import SCHEMA
 
-__all__ = ["FigureError", "PowerLaw", "fit_power_law", "load_rows", "case_kind", "relative_rate",
+__all__ = ["FigureError", "PowerLaw", "fit_power_law", "load_rows", "ViscositySeries", "viscosity_series", "case_kind", "relative_rate",
            "figure_viscosity", "figure_budget", "figure_gaps", "figure_median_gap", "FIGURES",
            "CONTRIBUTIONS"]
 
@@ -180,42 +180,69 @@ def _save(fig: Any, out: str | Path) -> Path:
 
 
 # ---------------------------------------------------------------------- Fig. 2
-def figure_viscosity(rows: list[dict[str, Any]], out: str | Path) -> Path:
-    """Fig. 2: eta_R (SS) and |eta*|_R (OS) vs Sr with fitted power laws, per kind."""
-    kinds = [k for k in ("repulsive", "adhesive")
-             if any(case_kind(r) == k and relative_rate(r) and _viscosity(r)[0] for r in rows)]
-    if not kinds:
-        raise FigureError("no finished repulsive or adhesive case with a viscosity and an Sr")
+@dataclass
+class ViscositySeries:
+    """One series of Fig. 2: cases of one kind, flow, (gamma0, omega) and sweep, sorted by Sr.
+
+    Attributes:
+        kind, flow, label: what the series is; sr, eta, err: its points;
+        fit: the power law eta ~ Sr^slope (None with fewer than two distinct Sr).
+    """
+
+    kind: str
+    flow: str
+    label: str
+    sr: np.ndarray
+    eta: np.ndarray
+    err: np.ndarray
+    fit: PowerLaw | None
+
+
+def viscosity_series(rows: list[dict[str, Any]]) -> list[ViscositySeries]:
+    """The series of Fig. 2 with their power-law fits (SS first within each kind)."""
     many = len({r.get("sweep") for r in rows if r.get("flow") == "oscillatory"}) > 1 or \
         len({r.get("sweep") for r in rows if r.get("flow") == "steady"}) > 1
-    fig, axes = _new_figure(len(kinds), width=5.5, height=4.5)
-    for ax, kind, letter in zip(axes[0], kinds, "ab"):
+    out: list[ViscositySeries] = []
+    for kind in ("repulsive", "adhesive"):
         groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
         for r in rows:
             if case_kind(r) == kind and relative_rate(r) and _viscosity(r)[0]:
                 groups[_series_key(r)].append(r)
-        markers = iter("o^sDv<>ph*" * 3)
         for key in sorted(groups, key=lambda k: (k[1] != "steady", str(k))):
             g = sorted(groups[key], key=relative_rate)
-            x = np.array([relative_rate(r) for r in g])
+            x = np.array([relative_rate(r) for r in g], float)
             y = np.array([_viscosity(r)[0] for r in g], float)
             e = np.array([_viscosity(r)[1] or 0.0 for r in g], float)
-            label = _series_label(g[0], many)
             try:
-                fit = fit_power_law(x, y)
-                label += f": {fit.label()}"
+                fit: PowerLaw | None = fit_power_law(x, y)
             except FigureError:
                 fit = None
-            if g[0].get("flow") == "steady":
-                line = ax.errorbar(x, y, yerr=e, fmt="s-", color="k", ms=5, lw=1, label=label, zorder=3)
-                ax.fill_between(x, y - e, y + e, color="k", alpha=0.15, lw=0)
+            out.append(ViscositySeries(kind, str(g[0].get("flow")), _series_label(g[0], many), x, y, e, fit))
+    return out
+
+
+def figure_viscosity(rows: list[dict[str, Any]], out: str | Path) -> Path:
+    """Fig. 2: eta_R (SS) and |eta*|_R (OS) vs Sr with fitted power laws, per kind."""
+    series = viscosity_series(rows)
+    kinds = [k for k in ("repulsive", "adhesive") if any(s.kind == k for s in series)]
+    if not kinds:
+        raise FigureError("no finished repulsive or adhesive case with a viscosity and an Sr")
+    fig, axes = _new_figure(len(kinds), width=5.5, height=4.5)
+    for ax, kind, letter in zip(axes[0], kinds, "ab"):
+        markers = iter("o^sDv<>ph*" * 3)
+        for s in (s for s in series if s.kind == kind):
+            label = s.label + (f": {s.fit.label()}" if s.fit is not None else "")
+            if s.flow == "steady":
+                ax.errorbar(s.sr, s.eta, yerr=s.err, fmt="s-", color="k", ms=5, lw=1, label=label, zorder=3)
+                ax.fill_between(s.sr, s.eta - s.err, s.eta + s.err, color="k", alpha=0.15, lw=0)
                 color = "k"
             else:
-                line = ax.errorbar(x, y, yerr=e, fmt=next(markers), ms=6, ls="none", label=label, zorder=3)
+                line = ax.errorbar(s.sr, s.eta, yerr=s.err, fmt=next(markers), ms=6, ls="none", label=label,
+                                   zorder=3)
                 color = line[0].get_color()
-            if fit is not None:
-                xx = np.geomspace(x.min(), x.max(), 50)
-                ax.plot(xx, fit(xx), "--", color=color, lw=1)
+            if s.fit is not None:
+                xx = np.geomspace(s.sr.min(), s.sr.max(), 50)
+                ax.plot(xx, s.fit(xx), "--", color=color, lw=1)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(r"Sr$_{repl.}$" if kind == "repulsive" else r"Sr$_{attr.}$")
@@ -316,9 +343,11 @@ def figure_gaps(rows: list[dict[str, Any]], out: str | Path, kind: str = "adhesi
     if not sel:
         raise FigureError(f"no finished oscillatory {kind} case with a gap histogram")
     pooled = _pool_seeds(sel)
-    by_g0: dict[float, list[list[dict[str, Any]]]] = defaultdict(list)
+    # one row per strain amplitude (and size ratio, when the sweep varies it)
+    by_g0: dict[tuple, list[list[dict[str, Any]]]] = defaultdict(list)
     for g in pooled:
-        by_g0[float(g[0]["strain_amplitude"])].append(g)
+        lam = g[0].get("system.size_ratio")
+        by_g0[(float(g[0]["strain_amplitude"]), -1.0 if lam is None else float(lam))].append(g)
     g0s = sorted(by_g0)
     for g0 in g0s:
         by_g0[g0].sort(key=lambda g: float(np.mean([relative_rate(r) for r in g])))
@@ -354,7 +383,8 @@ def figure_gaps(rows: list[dict[str, Any]], out: str | Path, kind: str = "adhesi
             sr = float(np.mean([relative_rate(r) for r in g]))
             ax.set_title(f"{sr_name}={sr:.2g}" + (f" ({len(g)} seeds)" if len(g) > 1 else ""), fontsize=8)
             if j == 0:
-                ax.set_ylabel(f"$\\gamma_0$={g0:g}\npairs per frame", fontsize=8)
+                lam = f" $\\lambda$={g0[1]:g}" if g0[1] > 0 else ""
+                ax.set_ylabel(f"$\\gamma_0$={g0[0]:g}{lam}\npairs per frame", fontsize=8)
             if i == len(g0s) - 1:
                 ax.set_xlabel("surface gap $h$ [a]", fontsize=8)
             ax.tick_params(labelsize=7)
