@@ -191,15 +191,26 @@ def test_overdamped_restart_equals_uninterrupted(tmp_path):
 
 
 def test_overdamped_time_step_convergence(tmp_path):
-    sig = {}
-    for dt in (4e-2, 2e-2, 1e-2, 5e-3):
-        cfg = _od_config(integrator={"adaptive": False, "dt": dt}, flow={"strain": 0.02},
-                         contact={"friction": 0.5})
-        Simulation(cfg, tmp_path / f"{dt}", quiet=True).run()
-        sig[dt] = np.genfromtxt(tmp_path / f"{dt}" / "stress.csv", delimiter=",", names=True)["sxy"]
-    e = [np.abs(sig[dt] - sig[5e-3]).max() for dt in (4e-2, 2e-2, 1e-2)]
-    assert e[0] > e[1] > e[2] > 0
-    assert e[2] < 0.7 * e[1] and e[1] < 0.7 * e[0]  # first order: halves with dt
+    """Fixed steps, a dense frictionless case with contacts: the stress error halves with dt
+    (first order, explicit Euler positions); with friction it still converges."""
+    dts = (0.2, 0.1, 0.05, 0.025, 0.00625)
+    for friction in (0.0, 0.5):
+        sig = {}
+        for dt in dts:
+            cfg = _od_config(system={"volume_fraction": 0.5}, flow={"strain": 0.05},
+                             integrator={"adaptive": False, "dt": dt, "cg_tolerance": 1e-11},
+                             contact={"friction": friction},
+                             output={"stress_samples_per_unit_strain": 100, "frames_per_unit_strain": 10})
+            Simulation(cfg, tmp_path / f"{friction}-{dt}", quiet=True).run()
+            d = np.genfromtxt(tmp_path / f"{friction}-{dt}" / "stress.csv", delimiter=",", names=True)
+            assert d["n_contacts"].max() > 0
+            sig[dt] = d["sxy"]
+        ref = sig[dts[-1]]
+        e = [np.abs(sig[dt] - ref).max() / np.abs(ref).max() for dt in dts[:-1]]
+        if friction == 0.0:
+            for coarse, fine in zip(e, e[1:]):
+                assert fine < 0.6 * coarse
+        assert e[-1] < 0.1 * e[0] and e[-1] < 1e-3
 
 
 def test_inertial_converges_to_overdamped_as_stokes_number_vanishes(tmp_path):

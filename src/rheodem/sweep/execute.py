@@ -150,7 +150,8 @@ def run_case(case_dir: str, config: dict[str, Any], retry_failed: bool = False) 
         (``"finished"``, ``"failed"`` or ``"stopped"``), ``action`` (``"skipped"``,
         ``"started"``, ``"resumed"``, ``"restarted"`` or ``"kept"``), ``error``,
         ``compute_seconds`` (wall time inside the engine), ``cpu_seconds``,
-        ``started``, ``finished``, ``host``, ``pid``, ``numba_threads``.
+        ``started``, ``finished`` (ISO times), ``wall_start``, ``wall_end`` (epoch seconds
+        around the engine call), ``host``, ``pid``, ``numba_threads``.
     """
     for key, value in WORKER_ENV.items():
         os.environ.setdefault(key, value)
@@ -183,6 +184,7 @@ def run_case(case_dir: str, config: dict[str, Any], retry_failed: bool = False) 
         action, resume = "started", False
     out["action"] = action
     t0, c0 = time.perf_counter(), time.process_time()
+    out["wall_start"] = time.time()
     try:
         from rheodem.simulation import Simulation
 
@@ -196,6 +198,7 @@ def run_case(case_dir: str, config: dict[str, Any], retry_failed: bool = False) 
         out["traceback"] = traceback.format_exc()
     out["compute_seconds"] = time.perf_counter() - t0
     out["cpu_seconds"] = time.process_time() - c0
+    out["wall_end"] = time.time()
     out["finished"] = _now()
     _write_json(d / OUTCOME_FILE, out)
     return out
