@@ -7,7 +7,9 @@ per case:
 
 - ``tiny``:  500 steps per case (a few milliseconds of engine time: the worst case,
   where the fixed cost of a case dominates);
-- ``small``: 50 000 steps per case (about a second).
+- ``small``: 50 000 steps per case (about half a second);
+- ``medium``: 500 000 steps per case (a few seconds: still far shorter than a real
+  case of the paper's study, which takes minutes).
 
 Measured per profile:
 
@@ -23,7 +25,7 @@ Measured per profile:
 
 Prints a table and writes JSON (``benchmarks/results/sweep.json``).
 
-    python benchmarks/bench_sweep.py                       # both profiles, 2 workers
+    python benchmarks/bench_sweep.py                       # all profiles, 2 workers
     python benchmarks/bench_sweep.py --profiles small --workers 2 --repeat 3
 """
 
@@ -42,7 +44,7 @@ from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-PROFILES = {"tiny": 500, "small": 50_000}
+PROFILES = {"tiny": 500, "small": 50_000, "medium": 500_000}
 DT = 2.0e-4
 RATE = 0.01
 

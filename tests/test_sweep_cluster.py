@@ -21,7 +21,7 @@ from rheodem.sweep.spec import load_sweep  # noqa: E402
 SCHEDULER_SCRIPT = """
 import sys
 from distributed import LocalCluster
-cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0",
                        protocol="tcp://", host="127.0.0.1", scheduler_port=0)
 print(cluster.scheduler_address, flush=True)
 sys.stdin.read()   # serve until the test closes our stdin

@@ -20,19 +20,28 @@ def describe(run_dir: Path) -> dict:
     meta = json.loads((run_dir / "run.json").read_text())
     cfg = meta["config"]
     flow = cfg["flow"]
-    total = meta["integrator"]["total_steps"]
+    integ = meta["integrator"]
     step = meta["progress"]["step"]
+    t_now = meta["progress"]["t"]
     ckpt = run_dir / "checkpoint.npz"
     if ckpt.exists():
         import numpy as np
         with np.load(ckpt) as d:
             step = int(d["step"])
+            t_now = float(d["time"]) if "time" in d.files else step * integ.get("dt", 0.0)
+    if integ["type"] == "overdamped":
+        t_end = integ["t_end"]
+        unit_time = integ.get("time_per_cycle") or integ.get("time_per_unit_strain")
+    else:
+        t_now = step * integ["dt"]
+        t_end = integ["total_steps"] * integ["dt"]
+        unit_time = (integ["steps_per_cycle"] if flow["type"] == "oscillatory" else integ["steps_per_unit_strain"]) \
+            * integ["dt"]
     rows = 0
     stress = run_dir / "stress.csv"
     if stress.exists():
         with stress.open() as fh:
             rows = sum(1 for _ in fh) - 1
-    dt = meta["integrator"]["dt"]
     out = {
         "dir": str(run_dir),
         "status": meta["status"],
@@ -40,11 +49,12 @@ def describe(run_dir: Path) -> dict:
         "n_particles": meta["system"]["n_particles"],
         "volume_fraction": meta["system"]["volume_fraction"],
         "radii": meta["system"]["radii_species"],
-        "integrator": meta["integrator"]["type"],
-        "dt": dt,
+        "integrator": integ["type"],
+        "dt": integ.get("dt", "adaptive"),
         "checkpoint_step": step,
-        "total_steps": total,
-        "fraction_done": step / total if total else 1.0,
+        "checkpoint_time": t_now,
+        "end_time": t_end,
+        "fraction_done": t_now / t_end if t_end else 1.0,
         "stress_rows": rows,
         "groups": meta["groups"],
         "version": meta["rheodem_version"],
@@ -53,12 +63,12 @@ def describe(run_dir: Path) -> dict:
         "error": meta.get("error"),
     }
     if flow["type"] == "oscillatory":
-        out["cycles_done"] = step / meta["integrator"]["steps_per_cycle"]
+        out["cycles_done"] = t_now / unit_time
         out["cycles"] = flow["cycles"]
         out["strain_amplitude"] = flow["strain_amplitude"]
         out["angular_frequency"] = flow["angular_frequency"]
     else:
-        out["strain_done"] = step * dt * flow["shear_rate"]
+        out["strain_done"] = t_now / unit_time
         out["strain"] = flow["strain"]
         out["shear_rate"] = flow["shear_rate"]
     return out
@@ -84,7 +94,9 @@ def main(args: argparse.Namespace) -> int:
         print(f"flow       steady: shear rate = {d['shear_rate']:g}")
         print(f"progress   strain {d['strain_done']:.4f} of {d['strain']:g} ({100 * d['fraction_done']:.1f}%), "
               f"{d['stress_rows']} stress rows")
-    print(f"integrator {d['integrator']}, dt = {d['dt']:.6g}, step {d['checkpoint_step']} of {d['total_steps']}")
+    dt = d["dt"] if isinstance(d["dt"], str) else f"{d['dt']:.6g}"
+    print(f"integrator {d['integrator']}, dt = {dt}, checkpoint at step {d['checkpoint_step']} "
+          f"(t = {d['checkpoint_time']:.6g} of {d['end_time']:.6g})")
     print(f"groups     St = {g['stokes_number']:.3g}, stiffness-scaled rate = {g['stiffness_scaled_rate']:.3g}, "
           f"Sr_repl = {g['sr_repl']}")
     print(f"started    {d['started']}   finished {d['finished']}")

@@ -314,14 +314,17 @@ class SweepResult:
 def start_local_cluster(n_workers: int):
     """A ``LocalCluster`` of ``n_workers`` single-threaded worker processes (one case each).
 
-    The workers get :data:`WORKER_ENV` (``NUMBA_NUM_THREADS=1`` ...) and no dashboard.
+    The workers get :data:`WORKER_ENV` (``NUMBA_NUM_THREADS=1`` ...); the scheduler's HTTP
+    server (dashboard, if bokeh is installed) takes a free port. Scripts that call this
+    (or :func:`run_sweep`) must guard their main code with ``if __name__ == "__main__":``,
+    as the worker processes are spawned.
     """
     import logging
 
     from distributed import LocalCluster
 
     return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, env=dict(WORKER_ENV),
-                        dashboard_address=None, silence_logs=logging.ERROR)
+                        dashboard_address=":0", silence_logs=logging.ERROR)
 
 
 def _status_doc(spec: SweepSpec, sweep_dir: Path, outcomes: dict[str, dict[str, Any]], started: str,
