@@ -10,7 +10,7 @@ def small_config(**sections) -> dict:
     raw = {
         "system": {"n_particles": 60, "volume_fraction": 0.30, "size_ratio": 1.4, "seed": 7},
         "flow": {"type": "steady", "shear_rate": 0.01, "strain": 0.004},
-        "integrator": {"dt": 2e-4},
+        "integrator": {"type": "inertial", "dt": 2e-4},
         "output": {"stress_samples_per_unit_strain": 25000, "frames_per_unit_strain": 1000,
                    "checkpoint_interval": 1e9},
     }

@@ -17,6 +17,7 @@ shear_rate = 0.01
 strain = 0.004
 
 [integrator]
+type = "inertial"
 dt = 2e-4
 
 [output]
@@ -39,6 +40,7 @@ angular_frequency = 10.0
 cycles = 3
 
 [integrator]
+type = "inertial"
 dt = 2e-4
 
 [output]

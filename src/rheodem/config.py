@@ -113,10 +113,11 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "cutoff": Field("float", 0.2, "largest gap with attraction [a]", 0.0, 2.0, lo_open=True),
     },
     "integrator": {
-        "type": Field("str", "inertial", "time integrator: \"inertial\" (modified velocity-Verlet) or "
+        "type": Field("str", "overdamped", "time integrator: \"inertial\" (modified velocity-Verlet) or "
                                          "\"overdamped\" (St -> 0, one sparse solve per step)",
                       choices=("inertial", "overdamped")),
-        "dt": Field("float", 2.0e-4, "time step [time] (inertial: bounded by the lubrication relaxation time)",
+        "dt": Field("float", 2.0e-4, "time step [time] (inertial: bounded by the lubrication relaxation time; "
+                                     "overdamped: used only with adaptive = false)",
                     0.0, 1.0, lo_open=True),
         "density": Field("float", 1.0, "particle density rho [mu_f time / a^2] (inertial)", 0.0, None, lo_open=True),
         "adaptive": Field("bool", True, "overdamped: adapt the step to the motion (false: fixed dt)"),

@@ -280,7 +280,8 @@ class SweepResult:
         sweep_dir: the sweep directory.
         outcomes: case hash -> outcome (:func:`run_case`), in case order.
         wall_seconds: from the start of :func:`run_sweep` to its end.
-        startup_seconds: time to start (or connect to) the cluster.
+        startup_seconds: time to import dask and start (or connect to) the cluster.
+        shutdown_seconds: from the last case's result to the end (cluster shut down).
         n_workers: workers the cases ran on (0 when nothing had to run).
     """
 
@@ -288,6 +289,7 @@ class SweepResult:
     outcomes: dict[str, dict[str, Any]] = field(default_factory=dict)
     wall_seconds: float = 0.0
     startup_seconds: float = 0.0
+    shutdown_seconds: float = 0.0
     n_workers: int = 0
 
     def count(self, status: str | None = None, action: str | None = None) -> int:
@@ -409,11 +411,12 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
         result.wall_seconds = time.perf_counter() - t_start
         return result
 
+    t0 = time.perf_counter()
     from distributed import Client, wait
 
     cluster = None
     own_client = client is None
-    t0 = time.perf_counter()
+    t_last = None
     try:
         if client is None:
             if scheduler:
@@ -453,6 +456,8 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
                 result.outcomes[case.hash] = outcome
                 n_run_done += 1
                 fut.release()
+            if not pending:
+                t_last = time.perf_counter()
             try:
                 running = sum(1 for ks in client.processing().values() for k in ks if k in keys)
             except Exception:  # scheduler unreachable for a moment: show what we know
@@ -476,5 +481,7 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
         # order the outcomes as the cases
         result.outcomes = {c.hash: result.outcomes[c.hash] for c in spec.cases if c.hash in result.outcomes}
         save(_now() if len(result.outcomes) == len(spec.cases) else None)
-        result.wall_seconds = time.perf_counter() - t_start
+        t_end = time.perf_counter()
+        result.wall_seconds = t_end - t_start
+        result.shutdown_seconds = t_end - t_last if t_last is not None else 0.0
     return result
