@@ -63,6 +63,9 @@ def test_three_case_sweep_on_a_local_cluster(tmp_path, capsys):
                for r in rows)
     assert all(r["sr_attr"] is None for r in rows)  # purely repulsive: not applicable
     assert (sweep_dir / "results.parquet").stat().st_size > 0
+    # the figures read sweep directories too (all three cases share one Sr: no fit, points only)
+    assert main(["figure", "viscosity", str(sweep_dir)]) == 0
+    assert (sweep_dir / "figures" / "viscosity.png").read_bytes().startswith(b"\x89PNG")
 
 
 @pytest.fixture()

@@ -118,3 +118,17 @@ def test_default_sweep_dir_is_next_to_the_file(tmp_path):
     path = write_sweep(tmp_path, name="quick_os")
     assert default_sweep_dir(path) == (tmp_path / "quick_os").resolve()
     assert load_sweep(path).default_dir() == (tmp_path / "quick_os").resolve()
+
+
+def test_dry_run_lists_cases_and_touches_nothing(tmp_path, capsys):
+    from rheodem.cli import main
+
+    path = write_sweep(tmp_path, grid='"system.seed" = [1, 2]')
+    spec = load_sweep(path)
+    assert main(["sweep", str(path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "2 cases" in out and all(f"{c.hash}  new" in out for c in spec.cases)
+    assert not spec.default_dir().exists()
+    bad = write_sweep(tmp_path, grid='"system.seed" = [-1]', name="bad")
+    assert main(["sweep", str(bad)]) == 2
+    assert "case 0 (system.seed=-1)" in capsys.readouterr().err

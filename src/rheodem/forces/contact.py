@@ -24,6 +24,16 @@ import numpy as np
 
 
 @nb.njit(cache=True, inline="always")
+def slip_velocity(ai, aj, nx, ny, nz, vx, vy, vz, wix, wiy, wiz, wjx, wjy, wjz):
+    """``v_s = P_t [v + (a_i w_i + a_j w_j) x n]`` (w x n is already tangential)."""
+    vn = vx * nx + vy * ny + vz * nz
+    sx = vx - vn * nx + ai * (wiy * nz - wiz * ny) + aj * (wjy * nz - wjz * ny)
+    sy = vy - vn * ny + ai * (wiz * nx - wix * nz) + aj * (wjz * nx - wjx * nz)
+    sz = vz - vn * nz + ai * (wix * ny - wiy * nx) + aj * (wjx * ny - wjy * nx)
+    return sx, sy, sz
+
+
+@nb.njit(cache=True, inline="always")
 def contact_pair(h, ai, aj, nx, ny, nz, vx, vy, vz, wix, wiy, wiz, wjx, wjy, wjz,
                  xox, xoy, xoz, was_frictional, kn, kt, gamma_n, mu_c, f_cl, frictional, dt):
     """Contact force on i for an overlapping pair (``h < 0``).
@@ -48,10 +58,7 @@ def contact_pair(h, ai, aj, nx, ny, nz, vx, vy, vz, wix, wiy, wiz, wjx, wjy, wjz
     if frictional and fn_mag > f_cl:
         is_fric = 1
         if was_frictional != 0:
-            # slip velocity: tangential relative velocity + rotation (w x n is already tangential)
-            sx = vx - vn * nx + ai * (wiy * nz - wiz * ny) + aj * (wjy * nz - wjz * ny)
-            sy = vy - vn * ny + ai * (wiz * nx - wix * nz) + aj * (wjz * nx - wjx * nz)
-            sz = vz - vn * nz + ai * (wix * ny - wiy * nx) + aj * (wjx * ny - wjy * nx)
+            sx, sy, sz = slip_velocity(ai, aj, nx, ny, nz, vx, vy, vz, wix, wiy, wiz, wjx, wjy, wjz)
             bx = xox + sx * dt
             by = xoy + sy * dt
             bz = xoz + sz * dt

@@ -71,25 +71,24 @@ def coefficient_table(species_radii: np.ndarray, mu: float = 1.0) -> np.ndarray:
 
 
 @nb.njit(cache=True, inline="always")
-def lubrication_pair(c, o, h, ai, aj, h_in, nx, ny, nz, vx, vy, vz,
-                     wix, wiy, wiz, wjx, wjy, wjz):
-    """Lubrication force on i and torques on i and j for one pair (scalar form).
+def lubrication_resistances(c, o, h, ai, aj, h_in):
+    """Scalar resistances ``(X_A, Y_A, Y_B^ii, Y_B^ji, Y_C^ii, Y_C^ij, Y_C^jj)`` of one pair.
 
     ``c`` is :func:`coefficient_table` flattened (``table.ravel()``) and ``o`` the
-    offset ``(si * S + sj) * 8`` of the pair's species. Returns
-    ``(Fx, Fy, Fz, Tix, Tiy, Tiz, Tjx, Tjy, Tjz)``.
+    offset ``(si * S + sj) * 8`` of the pair's species; the gap is regularised at h_in.
     """
     hh = h if h > h_in else h_in
-    delta = 2.0 * hh / (ai + aj)
-    idelta = 1.0 / delta
+    idelta = (ai + aj) / (2.0 * hh)  # 1 / delta
     ldelta = np.log(idelta)
-    xa = c[o + 0] * idelta + c[o + 1] * ldelta
-    ya = c[o + 2] * ldelta
-    ybii = c[o + 3] * ldelta
-    ybji = c[o + 4] * ldelta
-    ycii = c[o + 5] * ldelta
-    ycij = c[o + 6] * ldelta
-    ycjj = c[o + 7] * ldelta
+    return (c[o] * idelta + c[o + 1] * ldelta, c[o + 2] * ldelta, c[o + 3] * ldelta, c[o + 4] * ldelta,
+            c[o + 5] * ldelta, c[o + 6] * ldelta, c[o + 7] * ldelta)
+
+
+@nb.njit(cache=True, inline="always")
+def lubrication_force(xa, ya, ybii, ybji, ycii, ycij, ycjj, nx, ny, nz, vx, vy, vz,
+                      wix, wiy, wiz, wjx, wjy, wjz):
+    """The lubrication force on i and torques on i and j for given resistances (the module's
+    formula). Returns ``(Fx, Fy, Fz, Tix, Tiy, Tiz, Tjx, Tjy, Tjz)``."""
     vn = vx * nx + vy * ny + vz * nz
     vnx = vn * nx
     vny = vn * ny
@@ -127,3 +126,16 @@ def lubrication_pair(c, o, h, ai, aj, h_in, nx, ny, nz, vx, vy, vz,
     tjy = ybji * by - ycij * piy - ycjj * pjy
     tjz = ybji * bz - ycij * piz - ycjj * pjz
     return fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz
+
+
+@nb.njit(cache=True, inline="always")
+def lubrication_pair(c, o, h, ai, aj, h_in, nx, ny, nz, vx, vy, vz,
+                     wix, wiy, wiz, wjx, wjy, wjz):
+    """Lubrication force on i and torques on i and j for one pair (scalar form).
+
+    ``c``, ``o``: as :func:`lubrication_resistances`. Returns
+    ``(Fx, Fy, Fz, Tix, Tiy, Tiz, Tjx, Tjy, Tjz)``.
+    """
+    xa, ya, ybii, ybji, ycii, ycij, ycjj = lubrication_resistances(c, o, h, ai, aj, h_in)
+    return lubrication_force(xa, ya, ybii, ybji, ycii, ycij, ycjj, nx, ny, nz, vx, vy, vz,
+                             wix, wiy, wiz, wjx, wjy, wjz)

@@ -126,19 +126,7 @@ def pair_forces(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi_old, fr
             torque[j, 1] += tjy
             torque[j, 2] += tjz
             if want_stress:
-                s = stress[LUBRICATION]
-                s[0, 0] += lfx * dx
-                s[1, 1] += lfy * dy
-                s[2, 2] += lfz * dz
-                s01 = 0.5 * (lfx * dy + lfy * dx)
-                s02 = 0.5 * (lfx * dz + lfz * dx)
-                s12 = 0.5 * (lfy * dz + lfz * dy)
-                s[0, 1] += s01
-                s[1, 0] += s01
-                s[0, 2] += s02
-                s[2, 0] += s02
-                s[1, 2] += s12
-                s[2, 1] += s12
+                sym_outer_add(stress[LUBRICATION], lfx, lfy, lfz, dx, dy, dz)
         if h < 0.0:
             n_con += 1
             ov_sum -= h
@@ -168,8 +156,8 @@ def pair_forces(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi_old, fr
                 torque[j, 1] += aj * cy
                 torque[j, 2] += aj * cz
             if want_stress:
-                _outer_add(stress[CONTACT_NORMAL], fnx, fny, fnz, dx, dy, dz)
-                _outer_add(stress[CONTACT_TANGENTIAL], ftx, fty, ftz, dx, dy, dz)
+                outer_add(stress[CONTACT_NORMAL], fnx, fny, fnz, dx, dy, dz)
+                outer_add(stress[CONTACT_TANGENTIAL], ftx, fty, ftz, dx, dy, dz)
         if use_rep or use_att:
             abar = 2.0 * ai * aj / (ai + aj)
             if use_rep and h <= rep_cut:
@@ -178,14 +166,14 @@ def pair_forces(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi_old, fr
                 fy += m * ny
                 fz += m * nz
                 if want_stress:
-                    _outer_add(stress[REPULSION], m * nx, m * ny, m * nz, dx, dy, dz)
+                    outer_add(stress[REPULSION], m * nx, m * ny, m * nz, dx, dy, dz)
             if use_att and h <= att_cut:
                 m = attraction_magnitude(h, abar, hamaker, eps_rel)
                 fx += m * nx
                 fy += m * ny
                 fz += m * nz
                 if want_stress:
-                    _outer_add(stress[ATTRACTION], m * nx, m * ny, m * nz, dx, dy, dz)
+                    outer_add(stress[ATTRACTION], m * nx, m * ny, m * nz, dx, dy, dz)
         force[i, 0] += fx
         force[i, 1] += fy
         force[i, 2] += fz
@@ -200,7 +188,24 @@ def pair_forces(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi_old, fr
 
 
 @nb.njit(cache=True, inline="always")
-def _outer_add(s, fx, fy, fz, dx, dy, dz):
+def sym_outer_add(s, fx, fy, fz, dx, dy, dz):
+    """``s += (F r + r F) / 2``."""
+    s[0, 0] += fx * dx
+    s[1, 1] += fy * dy
+    s[2, 2] += fz * dz
+    s01 = 0.5 * (fx * dy + fy * dx)
+    s02 = 0.5 * (fx * dz + fz * dx)
+    s12 = 0.5 * (fy * dz + fz * dy)
+    s[0, 1] += s01
+    s[1, 0] += s01
+    s[0, 2] += s02
+    s[2, 0] += s02
+    s[1, 2] += s12
+    s[2, 1] += s12
+
+
+@nb.njit(cache=True, inline="always")
+def outer_add(s, fx, fy, fz, dx, dy, dz):
     """``s += F r`` (s_mn += F_m r_n)."""
     s[0, 0] += fx * dx
     s[0, 1] += fx * dy

@@ -42,7 +42,9 @@ from rheodem.forces.attraction import attraction_magnitude
 from rheodem.forces.pairs import (ATTRACTION, CONTACT_NORMAL, CONTACT_TANGENTIAL, LUBRICATION, N_STATS,
                                   P_ATT_CUT, P_EPS, P_F_CL, P_F_R, P_FRICTIONAL, P_GAMMA_N, P_H_IN, P_H_OUT,
                                   P_HAMAKER, P_KAPPA, P_KN, P_KT, P_MU_C, P_REACH, P_REP_CUT, REPULSION,
-                                  _outer_add)
+                                  outer_add, sym_outer_add)
+from rheodem.forces.contact import slip_velocity
+from rheodem.forces.lubrication import lubrication_force, lubrication_resistances
 from rheodem.forces.repulsion import repulsion_magnitude
 from rheodem.integrators.inertial import sample_row, transfer_history
 from rheodem.neighbors import build_pairs, list_is_stale
@@ -64,54 +66,19 @@ N_DIAG = 6
 @nb.njit(cache=True, inline="always")
 def _pair_linear(g, vx, vy, vz, wix, wiy, wiz, wjx, wjy, wjz):
     """Linear (velocity-proportional) pair force on i and torques on i, j: lubrication from
-    the stored coefficients plus the implicit springs. ``v = u_i - u_j`` (+ image jump)."""
+    the stored resistances plus the implicit springs. ``v = u_i - u_j`` (+ image jump)."""
     nx = g[G_NX]
     ny = g[G_NY]
     nz = g[G_NZ]
-    vn = vx * nx + vy * ny + vz * nz
-    vtx = vx - vn * nx
-    vty = vy - vn * ny
-    vtz = vz - vn * nz
-    aix = wiy * nz - wiz * ny
-    aiy = wiz * nx - wix * nz
-    aiz = wix * ny - wiy * nx
-    ajx = wjy * nz - wjz * ny
-    ajy = wjz * nx - wjx * nz
-    ajz = wjx * ny - wjy * nx
-    xa = g[G_XA] + g[G_KNDT]
-    ya = g[G_YA]
-    ybii = g[G_YBII]
-    ybji = g[G_YBJI]
-    fx = -xa * vn * nx - ya * vtx + ybii * aix + ybji * ajx
-    fy = -xa * vn * ny - ya * vty + ybii * aiy + ybji * ajy
-    fz = -xa * vn * nz - ya * vtz + ybii * aiz + ybji * ajz
-    bx = ny * vz - nz * vy
-    by = nz * vx - nx * vz
-    bz = nx * vy - ny * vx
-    win = wix * nx + wiy * ny + wiz * nz
-    wjn = wjx * nx + wjy * ny + wjz * nz
-    pix = wix - win * nx
-    piy = wiy - win * ny
-    piz = wiz - win * nz
-    pjx = wjx - wjn * nx
-    pjy = wjy - wjn * ny
-    pjz = wjz - wjn * nz
-    ycii = g[G_YCII]
-    ycij = g[G_YCIJ]
-    ycjj = g[G_YCJJ]
-    tix = ybii * bx - ycii * pix - ycij * pjx
-    tiy = ybii * by - ycii * piy - ycij * pjy
-    tiz = ybii * bz - ycii * piz - ycij * pjz
-    tjx = ybji * bx - ycij * pix - ycjj * pjx
-    tjy = ybji * by - ycij * piy - ycjj * pjy
-    tjz = ybji * bz - ycij * piz - ycjj * pjz
+    # the implicit normal spring acts like extra squeeze resistance k_n dt
+    fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz = lubrication_force(
+        g[G_XA] + g[G_KNDT], g[G_YA], g[G_YBII], g[G_YBJI], g[G_YCII], g[G_YCIJ], g[G_YCJJ],
+        nx, ny, nz, vx, vy, vz, wix, wiy, wiz, wjx, wjy, wjz)
     ktdt = g[G_KTDT]
     if ktdt != 0.0:
         ai = g[G_AI]
         aj = g[G_AJ]
-        sx = vtx + ai * aix + aj * ajx
-        sy = vty + ai * aiy + aj * ajy
-        sz = vtz + ai * aiz + aj * ajz
+        sx, sy, sz = slip_velocity(ai, aj, nx, ny, nz, vx, vy, vz, wix, wiy, wiz, wjx, wjy, wjz)
         ftx = -ktdt * sx
         fty = -ktdt * sy
         ftz = -ktdt * sz
@@ -358,17 +325,8 @@ def prepare_step(pos, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, l
         g[G_AI] = ai
         g[G_AJ] = aj
         if h < h_out:
-            o = (species[i] * ns + species[j]) * 8
-            hh = h if h > h_in else h_in
-            idelta = (ai + aj) / (2.0 * hh)
-            ld = np.log(idelta)
-            g[G_XA] = cf[o] * idelta + cf[o + 1] * ld
-            g[G_YA] = cf[o + 2] * ld
-            g[G_YBII] = cf[o + 3] * ld
-            g[G_YBJI] = cf[o + 4] * ld
-            g[G_YCII] = cf[o + 5] * ld
-            g[G_YCIJ] = cf[o + 6] * ld
-            g[G_YCJJ] = cf[o + 7] * ld
+            (g[G_XA], g[G_YA], g[G_YBII], g[G_YBJI], g[G_YCII], g[G_YCIJ],
+             g[G_YCJJ]) = lubrication_resistances(cf, (species[i] * ns + species[j]) * 8, h, ai, aj, h_in)
         if h < 0.0:
             g[G_KNDT] = kn * dt + gamma_n
             fn_mag = kn * (-h)
@@ -555,19 +513,7 @@ def finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate
                                                                  U[j, 3], U[j, 4], U[j, 5])
             g[G_KTDT] = ktdt
             g[G_KNDT] = kndt
-            s = stress[LUBRICATION]
-            s[0, 0] += lfx * dx
-            s[1, 1] += lfy * dy
-            s[2, 2] += lfz * dz
-            s01 = 0.5 * (lfx * dy + lfy * dx)
-            s02 = 0.5 * (lfx * dz + lfz * dx)
-            s12 = 0.5 * (lfy * dz + lfz * dy)
-            s[0, 1] += s01
-            s[1, 0] += s01
-            s[0, 2] += s02
-            s[2, 0] += s02
-            s[1, 2] += s12
-            s[2, 1] += s12
+            sym_outer_add(stress[LUBRICATION], lfx, lfy, lfz, dx, dy, dz)
         if h < 0.0:
             n_con += 1
             ov_sum -= h
@@ -587,9 +533,8 @@ def finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate
                 n_fric += 1
             if m == MODE_STICK or m == MODE_SLIDE:
                 # slip velocity and the stretch advanced over the step
-                sx = vx - vn * nx + ai * (U[i, 4] * nz - U[i, 5] * ny) + aj * (U[j, 4] * nz - U[j, 5] * ny)
-                sy = vy - vn * ny + ai * (U[i, 5] * nx - U[i, 3] * nz) + aj * (U[j, 5] * nx - U[j, 3] * nz)
-                sz = vz - vn * nz + ai * (U[i, 3] * ny - U[i, 4] * nx) + aj * (U[j, 3] * ny - U[j, 4] * nx)
+                sx, sy, sz = slip_velocity(ai, aj, nx, ny, nz, vx, vy, vz, U[i, 3], U[i, 4], U[i, 5],
+                                           U[j, 3], U[j, 4], U[j, 5])
                 sp = np.sqrt(sx * sx + sy * sy + sz * sz)
                 if sp > vslide:
                     vslide = sp
@@ -624,16 +569,16 @@ def finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate
                 xi_new[p, 1] = ey
                 xi_new[p, 2] = ez
             if want_stress:
-                _outer_add(stress[CONTACT_NORMAL], fnx, fny, fnz, dx, dy, dz)
-                _outer_add(stress[CONTACT_TANGENTIAL], ftx, fty, ftz, dx, dy, dz)
+                outer_add(stress[CONTACT_NORMAL], fnx, fny, fnz, dx, dy, dz)
+                outer_add(stress[CONTACT_TANGENTIAL], ftx, fty, ftz, dx, dy, dz)
         if want_stress:
             abar = 2.0 * ai * aj / (ai + aj)
             if f_r != 0.0 and h <= rep_cut:
                 m2 = repulsion_magnitude(h, abar, f_r, kappa)
-                _outer_add(stress[REPULSION], m2 * nx, m2 * ny, m2 * nz, dx, dy, dz)
+                outer_add(stress[REPULSION], m2 * nx, m2 * ny, m2 * nz, dx, dy, dz)
             if hamaker != 0.0 and h <= att_cut:
                 m2 = attraction_magnitude(h, abar, hamaker, eps_rel)
-                _outer_add(stress[ATTRACTION], m2 * nx, m2 * ny, m2 * nz, dx, dy, dz)
+                outer_add(stress[ATTRACTION], m2 * nx, m2 * ny, m2 * nz, dx, dy, dz)
     stats[0] = n_in
     stats[1] = n_con
     stats[2] = n_fric
