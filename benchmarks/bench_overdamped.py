@@ -199,16 +199,17 @@ def solver_comparison(n: int, direct: bool) -> dict:
     t0 = time.perf_counter()
     it0, _ = O.pcg(U0, b, geo, act, sim.stokes_diag, inv, rtol, 100000)
     out.update(cg_cold_s=time.perf_counter() - t0 + t_prec, cg_cold_iterations=it0)
+    t0 = time.perf_counter()
+    r, c, v = O.assemble_matrix(geo, act, sim.stokes_diag)
+    R = sp.csc_matrix((v, (r, c)), shape=(6 * n, 6 * n))
+    out["assemble_s"] = time.perf_counter() - t0
     if direct:
-        t0 = time.perf_counter()
-        r, c, v = O.assemble_matrix(geo, act, sim.stokes_diag)
-        R = sp.csc_matrix((v, (r, c)), shape=(6 * n, 6 * n))
-        out["assemble_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         lu = spla.splu(R)
         x = lu.solve(b.ravel())
         out["splu_s"] = time.perf_counter() - t0
         out["splu_vs_cg_max_rel_diff"] = float(np.abs(x - U.ravel()).max() / np.abs(x).max())
+    if True:
         try:
             from sksparse.cholmod import cholesky  # optional
             t0 = time.perf_counter()
@@ -263,6 +264,8 @@ def main() -> int:
         print(f"time per unit strain ~ N^{expo:.2f} (fit over N = 500 ... 32000; short stretches early in the run)")
         results["scaling"] = {"rows": srows, "exponent": expo}
     if "solvers" in args.only:
+        # CHOLMOD (optional, scikit-sparse) is timed at every N; SciPy's LU up to --direct-max-n
+        os.environ.setdefault("OMP_THREAD_LIMIT", "1")  # Debian's CHOLMOD ignores OMP_NUM_THREADS
         vrows = [solver_comparison(n, n <= args.direct_max_n) for n in (500, 2000, 8000, 32000)]
         print(f"\n{'N':>6} {'CG warm s':>9} {'(it)':>5} {'CG cold s':>9} {'(it)':>5} {'splu s':>8} {'cholmod s':>9}")
         for r in vrows:

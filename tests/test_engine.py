@@ -187,3 +187,19 @@ def test_oscillatory_schedule_and_outputs(tmp_path):
         assert np.allclose(cycles, np.arange(9) / 4)
         box = f[2].configuration.box
         assert box[3] == pytest.approx(0.02 * np.sin(50.0 * period / 2), abs=1e-12)
+
+
+def test_trajectory_and_checkpoint_carry_the_run_metadata(tmp_path):
+    import gsd.hoomd
+
+    cfg = small_config(flow={"strain": 0.001})
+    Simulation(cfg, tmp_path / "r", quiet=True).run()
+    with gsd.hoomd.open(tmp_path / "r" / "trajectory.gsd") as f:
+        meta = json.loads(bytes(f[0].log["rheodem/run_json"]))
+        assert f[0].configuration.box[3] == 0.0
+        assert np.allclose(f[0].particles.diameter / 2, np.round(f[0].particles.diameter / 2, 5))
+    assert meta["config"] == json.loads(json.dumps(cfg))
+    assert meta["seed"] == cfg["system"]["seed"] and "stokes_number" in meta["groups"]
+    assert meta["rheodem_version"]
+    with np.load(tmp_path / "r" / "checkpoint.npz") as d:
+        assert json.loads(str(d["meta_run_json"]))["seed"] == cfg["system"]["seed"]

@@ -378,7 +378,9 @@ class Simulation:
         ckpt = self.run_dir / "checkpoint.npz"
         started = _now()
         log = StressLog(self.run_dir)
-        traj = TrajectoryWriter(self.run_dir / "trajectory.gsd", self.box, self.radius, self.species)
+        header = {k: v for k, v in self.metadata("running", started).items() if k not in ("progress", "status")}
+        self._header_json = json.dumps(header, default=_json_default)
+        traj = TrajectoryWriter(self.run_dir / "trajectory.gsd", self.box, self.radius, self.species, header)
         if resume:
             if not ckpt.exists():
                 raise SimulationError(f"--resume: no checkpoint in {self.run_dir}")
@@ -396,7 +398,7 @@ class Simulation:
             if row0 is not None:
                 log.append(row0)
             self._frame(traj, st)
-            st.save(ckpt)
+            st.save(ckpt, run_json=self._header_json)
         self.state = st
         self._write_json(self.metadata("running", started, step=st.step))
         sched = self.schedule
@@ -420,7 +422,7 @@ class Simulation:
                 (self.run_dir / "error.txt").write_text(traceback.format_exc())
             raise
         traj.close()
-        st.save(ckpt)
+        st.save(ckpt, run_json=self._header_json)
         prog.finish(st.step, value=self._progress_value(st))
         done = self._done(st)
         self._write_json(self.metadata("finished" if done else "stopped", started,
@@ -467,7 +469,7 @@ class Simulation:
                 self._frame(traj, st)
             now = time.perf_counter()
             if now - last_ckpt >= interval:
-                st.save(ckpt)
+                st.save(ckpt, run_json=self._header_json)
                 self._write_json(self.metadata("running", self._started_from_json(), step=st.step))
                 last_ckpt = now
             prog.update(st.step, value=self._progress_value(st))
@@ -504,7 +506,7 @@ class Simulation:
                 self._frame(traj, st)
             now = time.perf_counter()
             if now - last_ckpt >= interval:
-                st.save(ckpt)
+                st.save(ckpt, run_json=self._header_json)
                 self._write_json(self.metadata("running", self._started_from_json(), step=st.step))
                 last_ckpt = now
             prog.update(st.step)

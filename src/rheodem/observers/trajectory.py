@@ -7,6 +7,7 @@ the file with the frames that precede it.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import gsd.hoomd
@@ -18,8 +19,9 @@ from rheodem.box import Box
 class TrajectoryWriter:
     """Writes GSD frames of the state."""
 
-    def __init__(self, path: Path, box: Box, radii: np.ndarray, species: np.ndarray):
+    def __init__(self, path: Path, box: Box, radii: np.ndarray, species: np.ndarray, header: dict | None = None):
         self.path = path
+        self.header = header  # run metadata, stored with the first frame
         self.box = box
         self.radii = radii
         self.species = species
@@ -62,6 +64,11 @@ class TrajectoryWriter:
         for key, value in (("time", t), ("strain", strain), ("strain_total", strain_total),
                            ("rate", rate), ("cycle", cycle)):
             frame.log[f"rheodem/{key}"] = np.array([value], dtype=np.float64)
+        if self.header is not None and len(self._file) == 0:
+            # the resolved config, groups, version and seed travel with the trajectory:
+            # json.loads(bytes(frame.log["rheodem/run_json"]))
+            text = json.dumps(self.header, default=str).encode()
+            frame.log["rheodem/run_json"] = np.frombuffer(text, dtype=np.uint8).copy()
         self._file.append(frame)
         self._file.flush()
 
