@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 # One Numba thread by default: on 2 shared cores threads cost more than they give.
 export NUMBA_NUM_THREADS ?= 1
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench cholmod clean
 
 $(BIN)/rheodem: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,12 @@ test: setup
 
 bench: setup
 	$(BIN)/python benchmarks/bench_engine.py
+	$(BIN)/python benchmarks/bench_overdamped.py
+
+# optional: CHOLMOD for the solver comparison (system package + scikit-sparse 0.4.16)
+cholmod: setup
+	apt-get install -y libsuitesparse-dev
+	$(BIN)/python -m pip install --quiet -e '.[cholmod]'
 
 clean:
 	rm -rf runs .pytest_cache

@@ -90,6 +90,8 @@ def run_case(name: str, steps: int) -> dict:
         "s_per_unit": per_step * unit,  # per unit strain (SS) or per cycle (OS)
         "unit": "cycle" if spec["flow"] == "oscillatory" else "unit strain",
         "pairs_in_list": int(len(st.pair_i)), "rebuilds": st.rebuilds - rebuilds0, "setup_s": setup,
+        # arrays of the state (what grows with N; RSS adds ~160 MB of interpreter + Numba)
+        "state_mb": sum(v.nbytes for v in vars(st).values() if isinstance(v, np.ndarray)) / 2**20,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
 
@@ -121,14 +123,14 @@ def main() -> int:
         med["s_per_step_all"] = [r["s_per_step"] for r in runs]
         results.append(med)
     hdr = (f"{'case':8} {'N':>6} {'phi':>5} {'steps':>6} {'wall s':>7} {'us/step':>9} {'ns/part-step':>12} "
-           f"{'per unit':>12} {'pairs':>7} {'rebuilds':>8} {'RSS MB':>7}")
+           f"{'per unit':>12} {'pairs':>7} {'rebuilds':>8} {'RSS MB':>7} {'state MB':>8}")
     print(hdr)
     print("-" * len(hdr))
     for r in results:
         print(f"{r['case']:8} {r['N']:>6} {r['phi']:>5.2f} {r['steps']:>6} {r['wall_s']:>7.2f} "
               f"{1e6 * r['s_per_step']:>9.1f} {1e3 * r['us_per_particle_step']:>12.1f} "
               f"{r['s_per_unit']:>8.1f} s/{'cyc' if r['flow'] == 'oscillatory' else 'γ'} "
-              f"{r['pairs_in_list']:>7} {r['rebuilds']:>8} {r['peak_rss_mb']:>7.0f}")
+              f"{r['pairs_in_list']:>7} {r['rebuilds']:>8} {r['peak_rss_mb']:>7.0f} {r['state_mb']:>8.2f}")
     print(f"(median of {args.repeat} processes; per unit = per unit strain (SS) or per cycle (OS); "
           "the authors' code: ~5.9 ms/step at N = 500 on this machine kind)")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)

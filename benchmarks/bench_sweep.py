@@ -17,10 +17,15 @@ Measured per profile:
   timed inside the worker: what ``rheodem run`` of the case would cost, including
   each worker's first load of the compiled kernels);
 - ``wall_s``: the whole ``run_sweep`` call (expansion, case files, cluster start,
-  scheduling, progress, sweep.json) and ``startup_s`` (cluster start);
+  scheduling, progress, sweep.json), ``startup_s`` (importing dask, starting the
+  cluster) and ``shutdown_s`` (last result to the end: cluster shut down);
 - ``overhead_s = workers * wall_s - compute_s``: worker-seconds not spent in the
   engine, and ``overhead_pct = 100 * overhead_s / compute_s``; the same without the
   cluster start (``*_no_startup``);
+- the overhead split into ``workers * (startup_s + shutdown_s)``, ``imbalance_s``
+  (worker-seconds idle because the workers' shares of the cases end at different
+  times) and the rest, ``dispatch_s`` (scheduling, task transfer, case bookkeeping,
+  the gaps between a worker's cases), also per case;
 - ``rerun_s``: a second ``run_sweep`` of the finished sweep (all skipped, no cluster).
 
 Prints a table and writes JSON (``benchmarks/results/sweep.json``).
@@ -109,6 +114,12 @@ def measure(profile: str, workers: int, n_cases: int) -> dict:
         n_w = res.n_workers
         overhead = n_w * res.wall_seconds - compute
         overhead_ns = n_w * (res.wall_seconds - res.startup_seconds) - compute
+        busy: dict[int, float] = {}
+        for o in res.outcomes.values():
+            busy[o["pid"]] = busy.get(o["pid"], 0.0) + o["compute_seconds"]
+        # worker-seconds idle because the workers' shares of the cases end at different times
+        imbalance = n_w * max(busy.values()) - sum(busy.values())
+        dispatch = overhead - n_w * (res.startup_seconds + res.shutdown_seconds) - imbalance
         t0 = time.perf_counter()
         again = run_sweep(spec, root / "out", workers=workers, quiet=True)
         rerun = time.perf_counter() - t0
@@ -116,10 +127,11 @@ def measure(profile: str, workers: int, n_cases: int) -> dict:
         return {
             "profile": profile, "cases": n_cases, "steps_per_case": steps, "workers": n_w,
             "compute_s": compute, "case_median_s": statistics.median(per_case), "case_max_s": max(per_case),
-            "wall_s": res.wall_seconds, "startup_s": res.startup_seconds,
+            "wall_s": res.wall_seconds, "startup_s": res.startup_seconds, "shutdown_s": res.shutdown_seconds,
             "overhead_s": overhead, "overhead_pct": 100.0 * overhead / compute,
             "overhead_s_no_startup": overhead_ns, "overhead_pct_no_startup": 100.0 * overhead_ns / compute,
             "overhead_per_case_s": overhead / n_cases, "rerun_s": rerun,
+            "imbalance_s": imbalance, "dispatch_s": dispatch, "dispatch_per_case_s": dispatch / n_cases,
         }
     finally:
         shutil.rmtree(root, ignore_errors=True)
@@ -150,13 +162,14 @@ def main(argv: list[str] | None = None) -> int:
 
     head = (f"{'profile':<8s} {'cases':>5s} {'steps':>7s} {'wkrs':>4s} {'compute s':>10s} {'case med s':>10s} "
             f"{'wall s':>8s} {'start s':>8s} {'overhead s':>10s} {'ovh %':>7s} {'ovh % w/o start':>15s} "
-            f"{'rerun s':>8s}")
+            f"{'stop s':>7s} {'imbal s':>8s} {'disp ms/case':>12s} {'rerun s':>8s}")
     print(head)
     print("-" * len(head))
     for r in results:
         print(f"{r['profile']:<8s} {r['cases']:>5d} {r['steps_per_case']:>7d} {r['workers']:>4d} "
               f"{r['compute_s']:>10.2f} {r['case_median_s']:>10.3f} {r['wall_s']:>8.2f} {r['startup_s']:>8.2f} "
               f"{r['overhead_s']:>10.2f} {r['overhead_pct']:>7.1f} {r['overhead_pct_no_startup']:>15.1f} "
+              f"{r['shutdown_s']:>7.2f} {r['imbalance_s']:>8.2f} {1000 * r['dispatch_per_case_s']:>12.1f} "
               f"{r['rerun_s']:>8.2f}")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

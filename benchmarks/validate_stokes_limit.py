@@ -4,7 +4,8 @@ The paper's oscillatory case: N = 500, phi = 0.40 bidisperse 1.4 (the paper's se
 gamma0 = 0.05, omega = 0.1, adhesive (repulsion Sr_repl = 0.1 + van der Waals A = 1e-5),
 mu_c = 0.5, from the same initial configuration. Runs the overdamped integrator and the
 inertial one at St = rho gamma0 omega = 5e-3 (rho = 1, dt = 2e-4) and 1e-3 (rho = 0.2,
-dt = 4e-5), and compares eta', eta'' cycle by cycle (rheodem.analysis projection).
+dt = 4e-5), both started from the force-balanced velocities, and compares eta', eta''
+cycle by cycle (rheodem.analysis projection).
 Prints a table, writes ``benchmarks/results/validation_stokes_limit.json``.
 
     python benchmarks/validate_stokes_limit.py --cycles 5
@@ -59,8 +60,10 @@ def main() -> int:
     args = ap.parse_args()
     cases = {
         "overdamped": {"type": "overdamped"},
-        "inertial_St5e-3": {"type": "inertial", "density": 1.0, "dt": 2e-4},
-        "inertial_St1e-3": {"type": "inertial", "density": 0.2, "dt": 4e-5},
+        # force-balanced start: the authors' affine start kicks the structure (a t = 0 stress
+        # spike and displacements of the same size at every St), which is not inertia
+        "inertial_St5e-3": {"type": "inertial", "density": 1.0, "dt": 2e-4, "initial_velocities": "force_balanced"},
+        "inertial_St1e-3": {"type": "inertial", "density": 0.2, "dt": 4e-5, "initial_velocities": "force_balanced"},
     }
     out = {}
     for name, integ in cases.items():

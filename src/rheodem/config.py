@@ -131,6 +131,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                                "solve (1e-6 changes stresses by ~4e-7 relative to 1e-10)",
                               0.0, 1e-2, lo_open=True),
         "cg_max_iterations": Field("int", 5000, "overdamped: iteration cap of the solve", 10, 10_000_000),
+        "initial_velocities": Field("str", "affine", "inertial start: \"affine\" (u = U_inf, w = 0, as the "
+                                                       "authors) or \"force_balanced\" (the overdamped solution at "
+                                                       "t = 0, no start-up transient)",
+                                    choices=("affine", "force_balanced")),
         "offset_lag": Field("bool", False, "evaluate forces with the previous step's Lees–Edwards offset, "
                                            "a quirk of the authors' code kept for bit-level comparison "
                                            "(MODEL.md: false)"),

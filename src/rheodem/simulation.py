@@ -255,8 +255,33 @@ class Simulation:
             if not self.cfg["integrator"]["adaptive"]:
                 st.dt_next = self.cfg["integrator"]["dt"]
             return st, None  # the first solve (t = 0) gives the first sample
+        if self.cfg["integrator"]["initial_velocities"] == "force_balanced":
+            self._force_balanced_velocities(st)
         row = self._evaluate_now(st)
         return st, row
+
+    def _force_balanced_velocities(self, st: State) -> None:
+        """Set velocities and spins to the inertialess solution at t = 0 (one tight solve)."""
+        from rheodem.integrators.overdamped import (N_GEO, active_pairs, block_preconditioner, pcg,
+                                                    prepare_step, right_hand_side)
+        P, n = len(st.pair_i), st.n
+        geo = np.zeros((P, N_GEO))
+        mode = np.zeros(P, np.int8)
+        ft = np.zeros((P, 3))
+        rate = self.flow.rate(0.0)
+        b = self.box
+        # dt -> 0: contact springs act only through their current forces
+        prepare_step(st.position, self.radius, self.species, self.coef, st.pair_i, st.pair_j, st.xi,
+                     st.frictional, b.lx, b.ly, b.lz, b.offset(0.0), 0.0, self.prm, geo, mode, ft)
+        rhs = np.zeros((n, 6))
+        right_hand_side(st.position, self.radius, st.pair_i, st.pair_j, geo, ft, self.prm, b.ly, rate, self.y0,
+                        self.stokes_diag, rhs)
+        inv = np.zeros((n, 6, 6))
+        block_preconditioner(geo, st.pair_i, st.pair_j, self.stokes_diag, inv)
+        U = np.concatenate([st.velocity, st.omega], axis=1)
+        pcg(U, rhs, geo, active_pairs(geo, st.pair_i, st.pair_j), self.stokes_diag, inv, 1e-12, 100000)
+        st.velocity[:] = U[:, :3]
+        st.omega[:] = U[:, 3:]
 
     def _evaluate_now(self, st: State) -> np.ndarray:
         """Forces at the state's time without committing history; returns a stress row."""

@@ -200,14 +200,14 @@ class ViscositySeries:
 
 def viscosity_series(rows: list[dict[str, Any]]) -> list[ViscositySeries]:
     """The series of Fig. 2 with their power-law fits (SS first within each kind)."""
-    many = len({r.get("sweep") for r in rows if r.get("flow") == "oscillatory"}) > 1 or \
-        len({r.get("sweep") for r in rows if r.get("flow") == "steady"}) > 1
     out: list[ViscositySeries] = []
     for kind in ("repulsive", "adhesive"):
         groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
         for r in rows:
             if case_kind(r) == kind and relative_rate(r) and _viscosity(r)[0]:
                 groups[_series_key(r)].append(r)
+        # name the sweep in the label only when one panel mixes sweeps of the same flow
+        many = any(len({k[0] for k in groups if k[1] == flow}) > 1 for flow in ("steady", "oscillatory"))
         for key in sorted(groups, key=lambda k: (k[1] != "steady", str(k))):
             g = sorted(groups[key], key=relative_rate)
             x = np.array([relative_rate(r) for r in g], float)
