@@ -20,6 +20,7 @@ from rheodem.forces.attraction import attraction_magnitude
 from rheodem.forces.contact import contact_pair
 from rheodem.forces.lubrication import lubrication_pair
 from rheodem.forces.repulsion import repulsion_magnitude
+from rheodem.kernels import FASTMATH
 
 #: Stress contributions, in the order of the stress arrays' first axis.
 CONTRIBUTIONS = ("stokes", "lubrication", "contact_normal", "contact_tangential", "repulsion", "attraction")
@@ -35,7 +36,7 @@ S_PAIRS, S_CONTACTS, S_FRICTIONAL, S_OVERLAP_SUM, S_OVERLAP_MAX = range(5)
 N_STATS = 5
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def pair_forces(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi_old, fric_old,
                 lx, ly, lz, delta, rate, dt, prm, force, torque, xi_new, fric_new,
                 want_stress, stress, stats):

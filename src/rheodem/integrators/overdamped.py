@@ -47,6 +47,7 @@ from rheodem.forces.contact import slip_velocity
 from rheodem.forces.lubrication import lubrication_force, lubrication_resistances
 from rheodem.forces.repulsion import repulsion_magnitude
 from rheodem.integrators.inertial import sample_row, transfer_history
+from rheodem.kernels import FASTMATH
 from rheodem.neighbors import build_pairs, list_is_stale
 
 # per-pair geometry / coefficient table columns
@@ -115,7 +116,7 @@ def active_pairs(geo, pair_i, pair_j):
     return act
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def resistance_matvec(U, geo, act, stokes_diag, out):
     """``out = R U`` for U (N, 6) = (u, w): Stokes drag + every linear pair term.
 
@@ -213,7 +214,7 @@ def block_preconditioner(geo, pair_i, pair_j, stokes_diag, inv_blocks):
                 inv_blocks[i, r, col] = s / L[r, r]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def _apply_prec(inv_blocks, r, z):
     for i in range(r.shape[0]):
         for a in range(6):
@@ -232,7 +233,7 @@ def _dot(a, b):
     return s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def pcg(U, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter):
     """Preconditioned conjugate gradient for R U = b, starting from U (updated in place).
 
@@ -278,7 +279,7 @@ def pcg(U, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter):
     return it, res
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def prepare_step(pos, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz, delta, dt, prm,
                  geo, mode, ft_applied):
     """Per-pair geometry, lubrication coefficients, implicit spring terms and contact modes."""
