@@ -98,6 +98,7 @@ def split_step(sim, st) -> dict:
     res["preconditioner"] = tm(O.block_preconditioner, geo, st.pair_i, st.pair_j, sim.stokes_diag, inv)
     act = O.active_pairs(geo, st.pair_i, st.pair_j)
     res["matvec"] = tm(O.resistance_matvec, U, geo, act, sim.stokes_diag, out)
+    O.pcg(np.zeros_like(U), b, geo, act, sim.stokes_diag, inv, sim.adapt[O.A_RTOL], 3)  # load the kernel
     Uc = np.zeros_like(U)  # cold start: enough iterations to time one
     t0 = time.perf_counter()
     it, _ = O.pcg(Uc, b, geo, act, sim.stokes_diag, inv, sim.adapt[O.A_RTOL], 100000)
