@@ -317,6 +317,7 @@ class Simulation:
         (st.pair_i, st.pair_j, st.xi, st.frictional, st.max_nonaffine, st.strain_travel,
          st.strain_total, n_samples, n_rebuilds) = res
         st.step += n_steps
+        st.time = st.step * self.schedule.dt
         st.rebuilds += n_rebuilds
         return n_samples
 
