@@ -279,17 +279,22 @@ def _cross_checks(cfg: dict[str, Any], raw: dict[str, Any], base_dir: Path | Non
             raise ConfigError("[repulsion]: give exactly one of 'force' (F_r > 0) or 'sr' (Sr_repl > 0)")
 
 
-def load_config(path: str | Path) -> dict[str, Any]:
-    """Read and validate a TOML configuration file (relative paths resolve next to it)."""
+def read_toml(path: str | Path, what: str = "configuration file") -> dict[str, Any]:
+    """Parse a TOML file; a missing file or bad TOML raises :class:`ConfigError` naming it."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"configuration file not found: {path}")
+        raise ConfigError(f"{what} not found: {path}")
     try:
         with path.open("rb") as fh:
-            raw = tomllib.load(fh)
+            return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    return resolve_config(raw, base_dir=path.resolve().parent)
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read and validate a TOML configuration file (relative paths resolve next to it)."""
+    raw = read_toml(path)
+    return resolve_config(raw, base_dir=Path(path).resolve().parent)
 
 
 def reference_rate(cfg: dict[str, Any]) -> float:

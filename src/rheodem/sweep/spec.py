@@ -32,12 +32,11 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rheodem.config import SCHEMA, ConfigError, resolve_config, with_overrides
+from rheodem.config import SCHEMA, ConfigError, read_toml, resolve_config, with_overrides
 
 __all__ = ["SweepError", "Case", "SweepSpec", "load_sweep", "expand", "config_hash", "canonical_json",
            "default_sweep_dir", "HASH_LENGTH"]
@@ -228,13 +227,10 @@ def load_sweep(path: str | Path) -> SweepSpec:
             missing, or a case is invalid.
     """
     path = Path(path).resolve()
-    if not path.is_file():
-        raise SweepError(f"sweep file not found: {path}")
     try:
-        with path.open("rb") as fh:
-            doc = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: not valid TOML: {exc}") from exc
+        doc = read_toml(path, "sweep file")
+    except ConfigError as exc:
+        raise SweepError(str(exc)) from exc
     unknown = [k for k in doc if k not in _TOP_KEYS]
     if unknown:
         raise SweepError(f"{path}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(_TOP_KEYS)}")
@@ -242,13 +238,10 @@ def load_sweep(path: str | Path) -> SweepSpec:
     if not isinstance(base, str) or not base:
         raise SweepError(f"{path}: 'base' (path of the base case TOML, relative to the sweep file) is required")
     base_path = (path.parent / base).resolve()
-    if not base_path.is_file():
-        raise SweepError(f"{path}: base case not found: {base_path}")
     try:
-        with base_path.open("rb") as fh:
-            base_raw = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{base_path}: not valid TOML: {exc}") from exc
+        base_raw = read_toml(base_path, f"{path}: base case")
+    except ConfigError as exc:
+        raise SweepError(str(exc)) from exc
     for name in ("grid", "zip"):
         if name in doc and not isinstance(doc[name], dict):
             raise SweepError(f"{path}: [{name}] must be a table")
