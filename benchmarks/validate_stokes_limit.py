@@ -68,10 +68,21 @@ def main() -> int:
     out = {}
     for name, integ in cases.items():
         run_dir = Path(args.out) / name
-        t0 = time.perf_counter()
-        sim = Simulation(config(integ, args.cycles, Path(args.shared)), run_dir, quiet=True)
-        sim.run()
-        wall = time.perf_counter() - t0
+        cfg = config(integ, args.cycles, Path(args.shared))
+        meta_path = run_dir / "run.json"
+        done = meta_path.exists() and json.loads(meta_path.read_text()).get("status") == "finished"
+        if done and json.loads(meta_path.read_text())["config"] == json.loads(json.dumps(cfg)):
+            # a finished run of exactly this configuration: reuse it (the inertial ones are slow)
+            meta = json.loads(meta_path.read_text())
+            from datetime import datetime
+            wall = (datetime.fromisoformat(meta["finished"]) - datetime.fromisoformat(meta["started"])).total_seconds()
+        else:
+            t0 = time.perf_counter()
+            if run_dir.exists():
+                import shutil
+                shutil.rmtree(run_dir)
+            Simulation(cfg, run_dir, quiet=True).run()
+            wall = time.perf_counter() - t0
         osr = per_cycle(run_dir)
         out[name] = {"wall_s": wall, "s_per_cycle": wall / args.cycles,
                      "eta_prime": [float(x) for x in osr.eta_prime],

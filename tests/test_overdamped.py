@@ -191,26 +191,33 @@ def test_overdamped_restart_equals_uninterrupted(tmp_path):
 
 
 def test_overdamped_time_step_convergence(tmp_path):
-    """Fixed steps, a dense frictionless case with contacts: the stress error halves with dt
-    (first order, explicit Euler positions); with friction it still converges."""
+    """Fixed steps, a dense case with contacts. Euler: the stress error halves with dt
+    (first order); Heun: about ten times smaller at every dt and falling faster
+    (second order); with friction both still converge."""
     dts = (0.2, 0.1, 0.05, 0.025, 0.00625)
-    for friction in (0.0, 0.5):
-        sig = {}
-        for dt in dts:
-            cfg = _od_config(system={"volume_fraction": 0.5}, flow={"strain": 0.05},
-                             integrator={"adaptive": False, "dt": dt, "cg_tolerance": 1e-11},
-                             contact={"friction": friction},
-                             output={"stress_samples_per_unit_strain": 100, "frames_per_unit_strain": 10})
-            Simulation(cfg, tmp_path / f"{friction}-{dt}", quiet=True).run()
-            d = np.genfromtxt(tmp_path / f"{friction}-{dt}" / "stress.csv", delimiter=",", names=True)
-            assert d["n_contacts"].max() > 0
-            sig[dt] = d["sxy"]
-        ref = sig[dts[-1]]
-        e = [np.abs(sig[dt] - ref).max() / np.abs(ref).max() for dt in dts[:-1]]
-        if friction == 0.0:
-            for coarse, fine in zip(e, e[1:]):
-                assert fine < 0.6 * coarse
-        assert e[-1] < 0.1 * e[0] and e[-1] < 1e-3
+    errors = {}
+    for scheme in ("euler", "heun"):
+        for friction in (0.0, 0.5):
+            sig = {}
+            for dt in dts:
+                cfg = _od_config(system={"volume_fraction": 0.5}, flow={"strain": 0.05},
+                                 integrator={"adaptive": False, "dt": dt, "cg_tolerance": 1e-11, "scheme": scheme},
+                                 contact={"friction": friction},
+                                 output={"stress_samples_per_unit_strain": 100, "frames_per_unit_strain": 10})
+                out = tmp_path / f"{scheme}-{friction}-{dt}"
+                Simulation(cfg, out, quiet=True).run()
+                d = np.genfromtxt(out / "stress.csv", delimiter=",", names=True)
+                assert d["n_contacts"].max() > 0
+                sig[dt] = d["sxy"]
+            ref = sig[dts[-1]]
+            e = [np.abs(sig[dt] - ref).max() / np.abs(ref).max() for dt in dts[:-1]]
+            errors[scheme, friction] = e
+            assert e[-1] < 0.1 * e[0] and e[-1] < 1e-3
+    for coarse, fine in zip(errors["euler", 0.0], errors["euler", 0.0][1:]):
+        assert fine < 0.6 * coarse
+    for h, eu in zip(errors["heun", 0.0], errors["euler", 0.0]):
+        assert h < 0.2 * eu
+    assert errors["heun", 0.0][-1] < errors["heun", 0.0][0] / 15
 
 
 def test_inertial_converges_to_overdamped_as_stokes_number_vanishes(tmp_path):

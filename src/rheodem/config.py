@@ -121,6 +121,11 @@ SCHEMA: dict[str, dict[str, Field]] = {
                     0.0, 1.0, lo_open=True),
         "density": Field("float", 1.0, "particle density rho [mu_f time / a^2] (inertial)", 0.0, None, lo_open=True),
         "adaptive": Field("bool", True, "overdamped: adapt the step to the motion (false: fixed dt)"),
+        "scheme": Field("str", "auto", "overdamped position update: \"heun\" (predictor-corrector, two solves, "
+                                       "second order), \"euler\" (one solve, first order) or \"auto\" (heun in "
+                                       "oscillatory shear, where first-order errors accumulate as spurious "
+                                       "irreversibility; euler in steady shear)",
+                        choices=("auto", "heun", "euler")),
         "max_displacement": Field("float", 1.0e-3, "overdamped: largest non-affine or sliding displacement "
                                                    "per step [a_min]", 0.0, 1.0, lo_open=True),
         "gap_fraction": Field("float", 0.2, "overdamped: largest fraction of a closing gap (at least h_in) "

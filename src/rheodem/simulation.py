@@ -36,8 +36,8 @@ from rheodem.forces.pairs import (N_PARAMS, N_STATS, P_A1, P_ATT_CUT, P_EPS, P_F
                                   P_REACH, P_REP_CUT)
 from rheodem.groups import derived_groups, json_safe, regime_warnings
 from rheodem.integrators.inertial import N_SAMPLE_COLS, advance_inertial, evaluate, sample_row
-from rheodem.integrators.overdamped import (A_DISP, A_DT_MAX, A_DT_MIN, A_GAP, A_MAXITER, A_RTOL, A_STRAIN,
-                                            N_ADAPT, N_DIAG, advance_overdamped)
+from rheodem.integrators.overdamped import (A_DISP, A_DT_MAX, A_DT_MIN, A_GAP, A_HEUN, A_MAXITER, A_RTOL,
+                                            A_STRAIN, N_ADAPT, N_DIAG, advance_overdamped)
 from rheodem.neighbors import build_pairs
 from rheodem.observers.progress import Progress
 from rheodem.observers.stress_log import StressLog
@@ -124,6 +124,10 @@ def adaptive_parameters(cfg: dict[str, Any], ts: TimeSchedule) -> np.ndarray:
         a[A_DT_MIN] = integ["dt"]
     a[A_RTOL] = integ["cg_tolerance"]
     a[A_MAXITER] = integ["cg_max_iterations"]
+    scheme = integ["scheme"]
+    if scheme == "auto":
+        scheme = "heun" if cfg["flow"]["type"] == "oscillatory" else "euler"
+    a[A_HEUN] = 1.0 if scheme == "heun" else 0.0
     return a
 
 
