@@ -103,7 +103,10 @@ def test_config_file_relative_configuration(tmp_path):
         load_config(toml)
 
 
-def test_integrator_type_default():
-    # inertial stays the default until the overdamped scheme meets all of its issue's targets
-    assert resolve_config({})["integrator"]["type"] == "inertial"
-    assert resolve_config({"integrator": {"type": "overdamped"}})["integrator"]["adaptive"] is True
+def test_integrator_type_default_and_inference():
+    cfg = resolve_config({})
+    assert cfg["integrator"]["type"] == "overdamped" and cfg["integrator"]["scheme"] == "auto"
+    # the inertial scheme's parameters without a type mean the inertial scheme
+    assert resolve_config({"integrator": {"dt": 2e-4, "density": 1.0}})["integrator"]["type"] == "inertial"
+    assert resolve_config({"integrator": {"dt": 1e-2, "adaptive": False}})["integrator"]["type"] == "overdamped"
+    assert resolve_config({"integrator": {"type": "overdamped", "density": 1.0}})["integrator"]["type"] == "overdamped"

@@ -113,7 +113,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "cutoff": Field("float", 0.2, "largest gap with attraction [a]", 0.0, 2.0, lo_open=True),
     },
     "integrator": {
-        "type": Field("str", "inertial", "time integrator: \"inertial\" (modified velocity-Verlet) or "
+        "type": Field("str", "overdamped", "time integrator: \"inertial\" (modified velocity-Verlet) or "
                                          "\"overdamped\" (St -> 0, one sparse solve per step)",
                       choices=("inertial", "overdamped")),
         "dt": Field("float", 2.0e-4, "time step [time] (inertial: bounded by the lubrication relaxation time; "
@@ -262,6 +262,11 @@ def _cross_checks(cfg: dict[str, Any], raw: dict[str, Any], base_dir: Path | Non
     if lub["inner_cutoff"] >= lub["outer_cutoff"]:
         raise ConfigError(f"[lubrication] inner_cutoff ({lub['inner_cutoff']}) must be smaller than "
                           f"outer_cutoff ({lub['outer_cutoff']})")
+    given_int = raw.get("integrator", {})
+    if "type" not in given_int and ("density" in given_int or ("dt" in given_int and "adaptive" not in given_int)):
+        # dt and density are the inertial scheme's parameters (the overdamped step adapts):
+        # a file that sets them without a type is an inertial configuration
+        cfg["integrator"]["type"] = "inertial"
     con = cfg["contact"]
     if con["kt"] is None:
         con["kt"] = con["kn"] * 2.0 / 7.0
