@@ -133,3 +133,19 @@ def test_analysis_is_cached_and_refreshed_when_the_run_changes(sweep_dir, monkey
 def test_collect_of_a_non_sweep_directory(tmp_path, capsys):
     assert main(["collect", str(tmp_path)]) == 1
     assert "no 'cases' folder" in capsys.readouterr().err
+
+
+def test_only_the_cases_of_the_last_run_are_collected(sweep_dir, tmp_path):
+    """A case directory left by an earlier expansion (another hash) is not part of the
+    sweep as last run (sweep.json) and must not be mixed into its table."""
+    import shutil
+
+    root, cases = sweep_dir
+    copy = tmp_path / "sw"
+    shutil.copytree(root, copy)
+    listed = [{"hash": c.hash, "index": k} for k, c in enumerate(cases[:2])]
+    (copy / "sweep.json").write_text(json.dumps({"sweep": "sw", "cases": listed}))
+    rows = collect(copy)
+    assert [r["case"] for r in rows] == [c.hash for c in cases[:2]]
+    (copy / "sweep.json").unlink()  # without a record of the last run: every case directory
+    assert len(collect(copy)) == len(cases)

@@ -178,8 +178,13 @@ def collect(sweep_dir: str | Path, *, window: int | None = None, max_frames: int
         raise FileNotFoundError(f"{root}: no 'cases' folder (not a sweep directory?)")
     status_doc = _read_json(root / "sweep.json") or {}
     settings = {"window": window, "max_frames": max_frames}
+    # the cases of the sweep as last run: directories left by an earlier expansion (another
+    # code version's defaults give other hashes) are not part of it and are not collected
+    current = {c.get("hash") for c in status_doc.get("cases", []) if isinstance(c, dict)}
     entries = []
     for d in sorted(p for p in cases_dir.iterdir() if (p / CASE_FILE).is_file()):
+        if current and d.name not in current:
+            continue
         case = _read_json(d / CASE_FILE)
         if case is None:
             continue
