@@ -10,7 +10,7 @@ from rheodem.forces.lubrication import coefficient_table
 from rheodem.forces.pairs import N_STATS, pair_forces
 from rheodem.forces.stokes import stokes_drag
 from rheodem.simulation import Simulation, pair_parameters
-from engine_helpers import small_config
+from engine_helpers import lubrication_approach_time, small_config
 
 
 def _read(path):
@@ -52,19 +52,6 @@ def test_dilute_suspension_einstein_viscosity(tmp_path):
     parts = sum(d[f"sxy_{c}"] for c in ("stokes", "lubrication", "contact_normal", "contact_tangential",
                                          "repulsion", "attraction"))
     assert np.allclose(parts, d["sxy"], rtol=1e-8, atol=1e-12)
-
-
-def _approach_time(h0, h1, force, a=1.0):
-    """Quasi-static time for two equal spheres (Stokes drag + X_A lubrication) pushed
-    together by +-force along n to go from gap h0 to h1 (h > h_in):
-    dh/dt = -2 F / (6 pi a + 2 X_A(h)), X_A = a [R1 a/h + R2 ln(a/h)] (delta = h/a)."""
-    r1 = 6 * np.pi * 0.25
-    r2 = 6 * np.pi * 9 / 40
-
-    def prim(h):  # integral of (6 pi a + 2 X_A) dh
-        return 6 * np.pi * a * h + 2 * a * (r1 * a * np.log(h) + r2 * (h * np.log(a / h) + h))
-
-    return (prim(h0) - prim(h1)) / (2 * force)
 
 
 def test_two_spheres_approach_under_constant_force():
@@ -113,7 +100,7 @@ def test_two_spheres_approach_under_constant_force():
             break
     tau = m / (6 * np.pi)  # inertial relaxation time, the size of the lag
     for target, t_num in checks.items():
-        t_ref = _approach_time(h0, target, F)
+        t_ref = lubrication_approach_time(h0, target, F)
         assert t_num == pytest.approx(t_ref, abs=2 * tau + 0.01 * t_ref)
 
 

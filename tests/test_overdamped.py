@@ -13,7 +13,7 @@ from rheodem.integrators.overdamped import (G_ACTIVE, MODE_STICK, N_GEO, active_
 from rheodem.neighbors import build_pairs
 from rheodem.packing import random_packing
 from rheodem.simulation import Simulation, pair_parameters
-from engine_helpers import small_config
+from engine_helpers import lubrication_approach_time, small_config
 
 
 def _system(n=40, phi=0.45, seed=2, squeeze=0.03, friction=0.5):
@@ -111,16 +111,6 @@ def test_solve_satisfies_force_balance():
     assert np.allclose(U, Ud, rtol=1e-5, atol=1e-6 * np.abs(Ud).max())  # cond(R) ~ 1e4-1e5
 
 
-def _approach_time(h0, h1, force, a=1.0):
-    r1 = 6 * np.pi * 0.25
-    r2 = 6 * np.pi * 9 / 40
-
-    def prim(h):
-        return 6 * np.pi * a * h + 2 * a * (r1 * a * np.log(h) + r2 * (h * np.log(a / h) + h))
-
-    return (prim(h0) - prim(h1)) / (2 * force)
-
-
 def test_pair_under_constant_force_follows_the_lubrication_law():
     """No inertia: the pair's approach matches the quasi-static law up to the Euler step error."""
     radius = np.ones(2)
@@ -155,7 +145,7 @@ def test_pair_under_constant_force_follows_the_lubrication_law():
         if h <= 0.02:
             break
     for target, t_num in checks.items():
-        assert t_num == pytest.approx(_approach_time(h0, target, F), rel=2e-3)
+        assert t_num == pytest.approx(lubrication_approach_time(h0, target, F), rel=2e-3)
 
 
 def _od_config(**kw):
