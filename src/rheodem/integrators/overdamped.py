@@ -594,6 +594,14 @@ def finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate
 
 
 @nb.njit(cache=True)
+def _pair_scratch(P):
+    """Per-pair work arrays of a step: geometry, contact modes, applied and trial tangential
+    forces, new history (sized to the Verlet list, so rebuilt with it)."""
+    return (np.zeros((P, N_GEO)), np.zeros(P, np.int8), np.zeros((P, 3)), np.zeros((P, 3)),
+            np.zeros((P, 3)), np.zeros(P, np.int8))
+
+
+@nb.njit(cache=True)
 def advance_overdamped(pos, U, unwrapped, radius, species, coef, prm, adapt, stokes_diag,
                        pair_i, pair_j, xi, fric, nonaffine, max_na, travel, strain_total,
                        lx, ly, lz, y0, phi, flow_code, flow_amp, flow_omega, t, dt_next, step,
@@ -619,12 +627,7 @@ def advance_overdamped(pos, U, unwrapped, radius, species, coef, prm, adapt, sto
             amin = radius[i]
     rc_max = 2.0 * amax + reach
     P = pair_i.shape[0]
-    geo = np.zeros((P, N_GEO))
-    mode = np.zeros(P, np.int8)
-    ft_applied = np.zeros((P, 3))
-    ft_trial = np.zeros((P, 3))
-    xi_new = np.zeros((P, 3))
-    fric_new = np.zeros(P, np.int8)
+    geo, mode, ft_applied, ft_trial, xi_new, fric_new = _pair_scratch(P)
     inv_blocks = np.zeros((n, 6, 6))
     b = np.zeros((n, 6))
     stress = np.zeros((6, 3, 3))
@@ -666,12 +669,7 @@ def advance_overdamped(pos, U, unwrapped, radius, species, coef, prm, adapt, sto
             pair_i = new_i
             pair_j = new_j
             P = pair_i.shape[0]
-            geo = np.zeros((P, N_GEO))
-            mode = np.zeros(P, np.int8)
-            ft_applied = np.zeros((P, 3))
-            ft_trial = np.zeros((P, 3))
-            xi_new = np.zeros((P, 3))
-            fric_new = np.zeros(P, np.int8)
+            geo, mode, ft_applied, ft_trial, xi_new, fric_new = _pair_scratch(P)
             nonaffine[:, :] = 0.0
             max_na = 0.0
             travel = 0.0
