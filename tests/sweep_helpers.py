@@ -63,3 +63,40 @@ def write_sweep(tmp: Path, grid: str = "", zip_: str = "", base: str = TINY_SS, 
     path = tmp / f"{name}.toml"
     path.write_text(text)
     return path
+
+
+#: A steady-shear case that takes about 2 s (125 000 steps of 40 spheres), checkpointed every
+#: 0.2 s wall: long enough to be killed mid-case, after a checkpoint.
+FAULT_SS = TINY_SS.replace("strain = 0.004", "strain = 0.25").replace(
+    "stress_samples_per_unit_strain = 25000", "stress_samples_per_unit_strain = 400").replace(
+    "frames_per_unit_strain = 1000", "frames_per_unit_strain = 40").replace(
+    "checkpoint_interval = 1e9", "checkpoint_interval = 0.2")
+
+
+def stoppable_task(marker_dir: str, seconds: float, cooperative: bool = True) -> tuple[str, int]:
+    """A stand-in for a case in a dask worker: polls the worker's stop flag like the engine.
+
+    Writes ``started-<pid>`` at the start and ``stopped-<pid>`` (holding the reason) when it
+    stops early. Sent to the workers by value (``cloudpickle.register_pickle_by_value``).
+    """
+    import os
+    import time
+    from pathlib import Path
+
+    from rheodem.sweep.worker_signals import plugin_of_current_worker
+
+    plugin = plugin_of_current_worker()
+    marker = Path(marker_dir)
+    plugin.case_started(cooperative)
+    try:
+        (marker / f"started-{os.getpid()}").write_text("")
+        t0 = time.time()
+        while time.time() - t0 < seconds:
+            if cooperative and plugin.stop.requested:
+                time.sleep(0.3)  # "checkpoint"
+                (marker / f"stopped-{os.getpid()}").write_text(plugin.stop.requested)
+                return "interrupted", os.getpid()
+            time.sleep(0.02)
+        return "done", os.getpid()
+    finally:
+        plugin.case_finished(cooperative)

@@ -73,12 +73,27 @@ def test_engine_failure_mid_run_is_recorded(tmp_path, spec):
     case = spec.cases[0]
     d = prepare_case(tmp_path / "sw", case, spec)
     Simulation(case.config, d, quiet=True).run(stop_at_step=500)
-    (d / "checkpoint.npz").write_bytes(b"not a checkpoint")  # a corrupt checkpoint: resume must fail
+    for name in ("checkpoint.npz", "checkpoint.prev.npz"):  # every generation corrupt: resume must fail
+        (d / name).write_bytes(b"not a checkpoint")
     out = run_case(str(d), case.config)
     assert out["action"] == "resumed" and out["status"] == "failed" and out["error"]
+    assert "checkpoint.npz" in out["error"] and "checkpoint.prev.npz" in out["error"]
     assert json.loads((d / OUTCOME_FILE).read_text())["status"] == "failed"
     assert inspect_case(d, case.config) == "failed"  # kept as failed on the next sweep
     assert run_case(str(d), case.config)["action"] == "kept"
+
+
+def test_a_corrupt_newest_checkpoint_resumes_from_the_previous_one(tmp_path, spec):
+    case = spec.cases[0]
+    ref = tmp_path / "ref"
+    Simulation(case.config, ref, quiet=True).run()
+    d = prepare_case(tmp_path / "sw", case, spec)
+    Simulation(case.config, d, quiet=True).run(stop_at_step=500)
+    (d / "checkpoint.npz").write_bytes(b"not a checkpoint")
+    out = run_case(str(d), case.config)
+    assert out["action"] == "resumed" and out["status"] == "finished", out.get("error")
+    assert out["resumed_from"]["file"] == "checkpoint.prev.npz"
+    np.testing.assert_array_equal(_stress(d), _stress(ref))  # the same numbers from the older generation
 
 
 def test_lost_worker_is_resumed_not_kept(tmp_path, spec):
@@ -117,3 +132,141 @@ def test_progress_line_and_eta():
     quiet = io.StringIO()
     SweepProgress(3, stream=quiet, quiet=True).update(1, 1, 0, None, force=True)
     assert quiet.getvalue() == ""
+
+
+# ---------------------------------------------------------------------- locks, stops, output failures
+HOLDER = """
+import sys
+from rheodem.runlock import RunLock
+lock = RunLock(sys.argv[1], owner="another sweep").acquire()
+print("held", flush=True)
+sys.stdin.read()
+lock.release()
+"""
+
+
+def _holder(d):
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", HOLDER, str(d)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_case_held_by_a_live_process_is_not_touched(tmp_path, spec):
+    case = spec.cases[0]
+    d = prepare_case(tmp_path / "sw", case, spec)
+    proc = _holder(d)
+    try:
+        assert inspect_case(d, case.config, check_lock=True) == "running"
+        assert inspect_case(d, case.config) == "new"  # without the lock check: as before
+        out = run_case(str(d), case.config, lock_wait=0.5)
+        assert out["status"] == "busy" and out["action"] == "deferred"
+        assert f"pid {proc.pid}" in out["error"] and "another sweep" in out["error"]
+        assert sorted(p.name for p in d.iterdir()) == ["case.json", "run.lock"]  # nothing written
+    finally:
+        proc.stdin.close()
+        proc.wait(timeout=20)
+    out = run_case(str(d), case.config)
+    assert out["status"] == "finished" and out["action"] == "started" and "lock_takeover" not in out
+    assert not (d / "run.lock").exists()
+
+
+def test_the_lock_of_a_killed_worker_is_taken_over_and_recorded(tmp_path, spec):
+    import os
+    import signal
+
+    case = spec.cases[0]
+    d = prepare_case(tmp_path / "sw", case, spec)
+    Simulation(case.config, d, quiet=True).run(stop_at_step=700)
+    proc = _holder(d)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    with pytest.warns(UserWarning, match="took over the stale lock"):
+        out = run_case(str(d), case.config)
+    assert out["status"] == "finished" and out["action"] == "resumed"
+    assert f"pid {proc.pid}" in out["lock_takeover"] and "no longer exists" in out["lock_takeover"]
+    assert out["resumed_from"]["step"] == 700
+
+
+def test_a_disk_full_failure_is_resumed_not_kept(tmp_path, spec, monkeypatch):
+    import errno
+
+    import rheodem.simulation as simmod
+    from rheodem.safeio import OutputError
+
+    case = spec.cases[0]
+    d = prepare_case(tmp_path / "sw", case, spec)
+    Simulation(case.config, d, quiet=True).run(stop_at_step=600)
+    real = simmod.Simulation.run
+
+    def full(self, *a, **k):
+        raise OutputError(d / "stress.csv", "no space left on the device", errno.ENOSPC)
+
+    monkeypatch.setattr(simmod.Simulation, "run", full)
+    out = run_case(str(d), case.config)
+    assert out["status"] == "failed" and out["resumable"] and "stress.csv: no space left" in out["error"]
+    assert inspect_case(d, case.config) == "resume"  # not "failed": the checkpoint is intact
+    monkeypatch.setattr(simmod.Simulation, "run", real)
+    again = run_case(str(d), case.config)
+    assert again["action"] == "resumed" and again["status"] == "finished"
+    assert again["previous"][-1]["status"] == "failed"  # the history of attempts is kept
+
+
+class _FakePlugin:
+    def __init__(self):
+        from rheodem.interrupt import StopSignals
+
+        self.stop = StopSignals(install=False)
+        self.calls = []
+
+    def case_started(self, cooperative):
+        self.calls.append(("started", cooperative))
+
+    def case_finished(self, cooperative):
+        self.calls.append(("finished", cooperative))
+
+
+def test_the_worker_stop_flag_reaches_an_engine_that_accepts_it(tmp_path, spec, monkeypatch):
+    """Against an engine with ``run(resume, stop)`` (as the new driver has): stop polled, interrupted recorded."""
+    import rheodem.simulation as simmod
+    import rheodem.sweep.execute as ex
+
+    plugin = _FakePlugin()
+    monkeypatch.setattr(ex, "_stop_plugin", lambda: plugin)
+    case = spec.cases[0]
+    d = prepare_case(tmp_path / "sw", case, spec)
+    Simulation(case.config, d, quiet=True).run(stop_at_step=500)
+    seen = {}
+
+    def run(self, resume=False, stop=None):
+        seen["resume"], seen["stop"] = resume, stop
+        plugin.stop.request("SIGTERM")  # a signal arrives during the run
+        assert stop() == "SIGTERM"
+        meta = json.loads((d / "run.json").read_text())
+        meta["status"] = "interrupted"
+        (d / "run.json").write_text(json.dumps(meta))
+
+    monkeypatch.setattr(simmod.Simulation, "run", run)
+    out = run_case(str(d), case.config)
+    assert seen["resume"] is True and seen["stop"] is plugin.stop
+    assert plugin.calls == [("started", True), ("finished", True)]
+    assert out["status"] == "interrupted" and out["stop_reason"] == "SIGTERM" and out["action"] == "resumed"
+    assert inspect_case(d, case.config) == "resume"
+    # once the worker is stopping, a newly arriving case is not even started
+    later = run_case(str(d), case.config)
+    assert later["action"] == "deferred" and later["status"] == "interrupted" and "stopping" in later["error"]
+
+
+def test_without_stop_in_the_engine_nothing_is_passed(tmp_path, spec, monkeypatch):
+    import rheodem.sweep.execute as ex
+
+    plugin = _FakePlugin()
+    monkeypatch.setattr(ex, "_stop_plugin", lambda: plugin)
+    monkeypatch.setattr(ex, "_engine_accepts", lambda name: False)
+    case = spec.cases[0]
+    d = prepare_case(tmp_path / "sw", case, spec)
+    out = run_case(str(d), case.config)
+    assert out["status"] == "finished" and plugin.calls == [("started", False), ("finished", False)]

@@ -11,7 +11,11 @@ Layout of a sweep directory (see docs/SWEEPS.md)::
 What happens to a case (:func:`inspect_case`, decided again by the worker):
 
 - ``run.json`` says ``finished`` -> skipped (not even sent to the cluster);
-- a checkpoint exists (run interrupted, stopped, or killed) -> resumed from it;
+- a live process holds its ``run.lock`` (another sweep, a worker of an earlier sweep
+  still at it) -> ``"running"``: not started twice; the sweep waits until the lock is
+  released or stale, then decides again;
+- a checkpoint exists (run interrupted, stopped, killed, or failed for want of disk
+  space) -> resumed from it;
 - it failed before (``run.json`` or ``outcome.json`` say ``failed``) -> kept as failed,
   unless ``retry_failed``, which starts it again from scratch (a case whose worker was
   lost -- killed, preempted -- is not a failure of the case: it is resumed);
@@ -22,10 +26,26 @@ written by the engine) and never stops the others: :func:`run_case` catches ever
 exception, and a worker that dies is recorded by the client. The worker function
 :func:`run_case` is module-level (picklable) and imports the engine only when called,
 after setting ``NUMBA_NUM_THREADS=1`` unless the worker's environment sets it.
+
+Faults (see :mod:`rheodem.sweep.worker_signals` for what dask does):
+
+- :func:`run_case` holds the case's :class:`rheodem.runlock.RunLock` while it works, so
+  no two processes ever write one case directory; a lock left by a killed worker is
+  taken over (this host: at once; another host: when its heartbeat is stale).
+- A worker that gets SIGTERM/SIGINT/SIGHUP (or is shut down) asks its running cases to
+  stop (the engine's ``stop`` callback, passed when ``Simulation.run`` accepts it):
+  they checkpoint and return ``"interrupted"``; the worker retires, dask runs the
+  cases elsewhere and they resume from their checkpoints.
+- A worker killed outright (SIGKILL, out of memory): dask reruns its cases on other
+  workers (up to ``allowed-failures``), which resume from the last periodic checkpoint.
+- An ``"interrupted"`` outcome that reaches the client is submitted again (up to
+  ``max_attempts``); a ``"busy"`` one (the lock was held by a live process) waits
+  until :func:`rheodem.runlock.lock_status` says the holder is gone.
 """
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import socket
@@ -37,18 +57,29 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import IO, Any, Callable
 
+from rheodem.checkpoint import CHECKPOINT_FILES, CheckpointStore
+from rheodem.runlock import RunLock, RunLockError, lock_status
+from rheodem.safeio import OutputError, output_error
 from rheodem.sweep.spec import Case, SweepError, SweepSpec, canonical_json
 
 __all__ = ["CASE_FILE", "OUTCOME_FILE", "STATUS_FILE", "RUN_FILES", "SweepResult", "SweepProgress",
            "case_directory", "prepare_case", "inspect_case", "run_case", "run_sweep", "start_local_cluster",
-           "WORKER_ENV"]
+           "WORKER_ENV", "LOCK_WAIT", "MAX_ATTEMPTS"]
 
 CASE_FILE = "case.json"
 OUTCOME_FILE = "outcome.json"
 STATUS_FILE = "sweep.json"
 #: Files of a run directory, removed before a failed case is started again.
 RUN_FILES = ("run.json", "run.json.tmp", "stress.csv", "stress_tensors.csv", "trajectory.gsd",
-             "checkpoint.npz", "error.txt")
+             *CHECKPOINT_FILES, "error.txt", "trajectory.damaged.gsd")
+#: Leftover temporaries of interrupted writes, removed with RUN_FILES.
+_RUN_TEMPORARIES = ("run.json.tmp*", "checkpoint*.npz.tmp*", "stress*.csv.tmp*", "trajectory*.gsd.tmp*",
+                    "trajectory.damaged-*.gsd")
+#: Seconds run_case waits for a live holder of a case's lock (a stopping worker checkpointing it).
+LOCK_WAIT = 120.0
+#: Times run_sweep submits a case whose outcome came back "interrupted" before recording it so.
+MAX_ATTEMPTS = 20
+_HISTORY = 20  # earlier outcomes kept in outcome.json["previous"]
 #: Environment of the workers of a local cluster: one thread per case.
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
               "MKL_NUM_THREADS": "1"}
@@ -104,12 +135,20 @@ def prepare_case(sweep_dir: str | Path, case: Case, spec: SweepSpec | None = Non
     return d
 
 
-def inspect_case(case_dir: str | Path, config: dict[str, Any] | None = None) -> str:
+def inspect_case(case_dir: str | Path, config: dict[str, Any] | None = None, *, check_lock: bool = False) -> str:
     """State of a case directory.
 
+    Args:
+        case_dir: the case directory.
+        config: the case's resolved configuration (None: not compared).
+        check_lock: also report ``"running"`` when a live process holds its ``run.lock``.
+
     Returns:
-        ``"finished"``, ``"resume"`` (has a checkpoint), ``"failed"``, ``"conflict"``
-        (``run.json`` holds a different configuration than ``config``) or ``"new"``.
+        ``"finished"``, ``"running"`` (only with ``check_lock``), ``"resume"`` (has a
+        checkpoint), ``"failed"``, ``"conflict"`` (``run.json`` holds a different
+        configuration than ``config``) or ``"new"``. A run that failed because its
+        output could not be written (disk full, read-only: ``"resumable": true`` in
+        ``run.json`` or ``outcome.json``) and has a checkpoint is ``"resume"``.
     """
     d = Path(case_dir)
     meta = _read_json(d / "run.json")
@@ -117,13 +156,18 @@ def inspect_case(case_dir: str | Path, config: dict[str, Any] | None = None) -> 
         return "conflict"
     if meta is not None and meta.get("status") == "finished":
         return "finished"
+    if check_lock and lock_status(d).running:
+        return "running"
     outcome = _read_json(d / OUTCOME_FILE)
+    has_checkpoint = CheckpointStore(d).exists()
+    resumable = has_checkpoint and bool((meta or {}).get("resumable") or (outcome or {}).get("resumable"))
     # a case whose worker was lost (killed, preempted) is not a failure of the case: resume it
-    if outcome is not None and outcome.get("status") == "failed" and outcome.get("action") != "lost":
+    if (outcome is not None and outcome.get("status") == "failed" and outcome.get("action") != "lost"
+            and not resumable):
         return "failed"
-    if meta is not None and meta.get("status") == "failed":
+    if meta is not None and meta.get("status") == "failed" and not resumable:
         return "failed"
-    if meta is not None and (d / "checkpoint.npz").exists():
+    if meta is not None and has_checkpoint:
         return "resume"
     return "new"
 
@@ -137,71 +181,178 @@ def _error_of(case_dir: Path) -> str | None:
     return None
 
 
-def run_case(case_dir: str, config: dict[str, Any], retry_failed: bool = False) -> dict[str, Any]:
+def _remove_run_files(d: Path) -> None:
+    for name in RUN_FILES:
+        (d / name).unlink(missing_ok=True)
+    for pattern in _RUN_TEMPORARIES:
+        for p in d.glob(pattern):
+            p.unlink(missing_ok=True)
+
+
+def _engine_accepts(name: str) -> bool:
+    """``Simulation.run`` takes keyword ``name`` (``stop``: the driver can stop cooperatively)."""
+    from rheodem.simulation import Simulation
+
+    try:
+        return name in inspect.signature(Simulation.run).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def _stop_plugin() -> Any:
+    """The worker's :class:`~rheodem.sweep.worker_signals.CaseStopPlugin`, or None."""
+    try:
+        from rheodem.sweep.worker_signals import plugin_of_current_worker
+    except ImportError:  # distributed not installed: run_case called directly
+        return None
+    return plugin_of_current_worker()
+
+
+def _history(d: Path) -> list[dict[str, Any]]:
+    """Earlier attempts (newest last), from the outcome.json being replaced."""
+    old = _read_json(d / OUTCOME_FILE)
+    if not old:
+        return []
+    previous = list(old.get("previous") or [])
+    previous.append({k: old.get(k) for k in ("status", "action", "error", "started", "finished", "host", "pid",
+                                             "resumed_from", "stop_reason")})
+    return previous[-_HISTORY:]
+
+
+def _acquire(d: Path, owner: str, wait: float, stop: Any) -> RunLock:
+    """The case's lock; waits up to ``wait`` s for a live holder (a stopping worker
+    still checkpointing the case) unless a stop is requested meanwhile."""
+    deadline = time.monotonic() + wait
+    while True:
+        lock = RunLock(d, owner=owner)
+        try:
+            return lock.acquire()
+        except RunLockError:
+            if time.monotonic() >= deadline or (stop is not None and stop.requested):
+                raise
+        time.sleep(0.5)
+
+
+def run_case(case_dir: str, config: dict[str, Any], retry_failed: bool = False, *,
+             lock_wait: float = LOCK_WAIT) -> dict[str, Any]:
     """Run one case in its directory (the dask task); never raises for a failing case.
+
+    Holds the case's ``run.lock`` while it decides and runs. In a dask worker with the
+    :class:`~rheodem.sweep.worker_signals.CaseStopPlugin`, the worker's stop flag is
+    passed to ``Simulation.run(stop=...)`` (when the engine accepts it): a signal or a
+    worker shutdown makes the run checkpoint and return ``"interrupted"``.
 
     Args:
         case_dir: the case directory (``SWEEP_DIR/cases/<hash>``, with ``case.json``).
         config: the resolved configuration.
         retry_failed: start a failed case again from scratch.
+        lock_wait: seconds to wait while a live process holds the case's lock.
 
     Returns:
-        The outcome, also written to ``outcome.json``: ``hash``, ``status``
-        (``"finished"``, ``"failed"`` or ``"stopped"``), ``action`` (``"skipped"``,
-        ``"started"``, ``"resumed"``, ``"restarted"`` or ``"kept"``), ``error``,
-        ``compute_seconds`` (wall time inside the engine), ``cpu_seconds``,
-        ``started``, ``finished`` (ISO times), ``wall_start``, ``wall_end`` (epoch seconds
-        around the engine call), ``host``, ``pid``, ``numba_threads``.
+        The outcome, also written to ``outcome.json`` (except for ``busy``/``deferred``):
+        ``hash``, ``status`` (``"finished"``, ``"failed"``, ``"interrupted"`` -- stopped
+        by a signal or shutdown, resumable --, ``"stopped"``, or ``"busy"`` -- another live
+        process holds the case's lock, nothing done), ``action`` (``"skipped"``,
+        ``"started"``, ``"resumed"``, ``"restarted"``, ``"kept"`` or ``"deferred"``),
+        ``error``, ``resumable`` (a failure to write output: resumed on the next sweep),
+        ``resumed_from`` (``step``, ``time``, ``generation``, ``file`` of the checkpoint),
+        ``stop_reason``, ``lock_takeover`` (the stale lock taken over, if any),
+        ``previous`` (earlier attempts), ``compute_seconds`` (wall time inside the
+        engine), ``cpu_seconds``, ``started``, ``finished`` (ISO times), ``wall_start``,
+        ``wall_end`` (epoch seconds around the engine call), ``host``, ``pid``,
+        ``numba_threads``.
     """
     for key, value in WORKER_ENV.items():
         os.environ.setdefault(key, value)
     d = Path(case_dir)
-    state = inspect_case(d, config)
     out: dict[str, Any] = {"hash": d.name, "status": None, "action": None, "error": None,
                            "compute_seconds": 0.0, "cpu_seconds": 0.0, "started": _now(), "finished": None,
                            "host": socket.gethostname(), "pid": os.getpid(),
                            "numba_threads": os.environ.get("NUMBA_NUM_THREADS")}
+    plugin = _stop_plugin()
+    stop = None if plugin is None else plugin.stop
+    if stop is not None and stop.requested:  # this worker is shutting down: do not start
+        out.update(status="interrupted", action="deferred", stop_reason=stop.requested, finished=_now(),
+                   error=f"not started: the worker is stopping ({stop.requested})")
+        return out
+    try:
+        lock = _acquire(d, f"sweep case (dask worker pid {os.getpid()})", lock_wait, stop)
+    except RunLockError as exc:
+        out.update(status="busy", action="deferred", error=str(exc), finished=_now())
+        return out
+    except OutputError as exc:
+        out.update(status="failed", action="kept", error=str(exc), resumable=True, finished=_now())
+        return out
+    with lock:
+        if lock.took_over is not None:
+            out["lock_takeover"] = f"{lock.took_over.describe()}: {lock.took_over.reason}"
+        _run_locked(out, d, config, retry_failed, stop, plugin)
+    return out
+
+
+def _run_locked(out: dict[str, Any], d: Path, config: dict[str, Any], retry_failed: bool, stop: Any,
+                plugin: Any) -> None:
+    """The body of :func:`run_case`, with the case's lock held; fills ``out``."""
+    state = inspect_case(d, config)
     if state == "finished":
         out.update(status="finished", action="skipped", finished=_now())
-        return out  # outcome.json of the run that finished it stays
+        return  # outcome.json of the run that finished it stays
     if state == "conflict":
         out.update(status="failed", action="kept", finished=_now(),
                    error=f"{d}/run.json holds a run of a different configuration; not touched")
         _write_json(d / OUTCOME_FILE, out)
-        return out
+        return
     if state == "failed" and not retry_failed:
         out.update(status="failed", action="kept", error=_error_of(d), finished=_now())
-        return out
+        return
     if state == "failed":
-        for name in RUN_FILES:
-            (d / name).unlink(missing_ok=True)
+        _remove_run_files(d)
         action, resume = "restarted", False
     elif state == "resume":
         action, resume = "resumed", True
+        info = CheckpointStore(d).peek()
+        if info is not None:
+            out["resumed_from"] = {"step": info.step, "time": info.time, "generation": info.generation,
+                                   "file": info.path.name}
     else:
-        for name in RUN_FILES:  # leftovers of an attempt that died before its first checkpoint
-            (d / name).unlink(missing_ok=True)
+        _remove_run_files(d)  # leftovers of an attempt that died before its first checkpoint
         action, resume = "started", False
     out["action"] = action
+    out["previous"] = _history(d) or None
     t0, c0 = time.perf_counter(), time.process_time()
     out["wall_start"] = time.time()
+    cooperative = False
     try:
         from rheodem.simulation import Simulation
 
+        kwargs: dict[str, Any] = {}
+        if stop is not None and _engine_accepts("stop"):
+            kwargs["stop"] = stop
+            cooperative = True
         sim = Simulation(config, d, config_path=str(d / CASE_FILE), quiet=True)
-        sim.run(resume=resume)
+        if plugin is not None:
+            plugin.case_started(cooperative)
+        try:
+            sim.run(resume=resume, **kwargs)
+        finally:
+            if plugin is not None:
+                plugin.case_finished(cooperative)
         meta = _read_json(d / "run.json") or {}
         out["status"] = "finished" if meta.get("status") == "finished" else str(meta.get("status", "stopped"))
+        if out["status"] == "interrupted":
+            record = meta.get("stop") if isinstance(meta.get("stop"), dict) else {}
+            out["stop_reason"] = (stop.requested if stop is not None else None) or record.get("reason")
     except Exception as exc:  # recorded, never fatal for the sweep
         out["status"] = "failed"
         out["error"] = f"{type(exc).__name__}: {exc}"
         out["traceback"] = traceback.format_exc()
+        if isinstance(exc, OSError) and output_error(exc) is not None:
+            out["resumable"] = True  # disk full / read-only: the checkpoint is intact
     out["compute_seconds"] = time.perf_counter() - t0
     out["cpu_seconds"] = time.process_time() - c0
     out["wall_end"] = time.time()
     out["finished"] = _now()
     _write_json(d / OUTCOME_FILE, out)
-    return out
 
 
 # ---------------------------------------------------------------------- progress
@@ -330,12 +481,16 @@ def start_local_cluster(n_workers: int):
 
 
 def _status_doc(spec: SweepSpec, sweep_dir: Path, outcomes: dict[str, dict[str, Any]], started: str,
-                finished: str | None, n_workers: int, scheduler: str | None) -> dict[str, Any]:
+                finished: str | None, n_workers: int, scheduler: str | None,
+                elsewhere: Any = ()) -> dict[str, Any]:
     counts: dict[str, int] = {"total": len(spec.cases), "finished": 0, "failed": 0, "running": 0, "pending": 0}
     cases = []
     for case in spec.cases:
         o = outcomes.get(case.hash)
-        status = "pending" if o is None else (o.get("status") or "running")
+        if o is None and case.hash in elsewhere:
+            status = "running"  # by another process that holds its lock
+        else:
+            status = "pending" if o is None else (o.get("status") or "running")
         counts[status] = counts.get(status, 0) + 1
         cases.append({"hash": case.hash, "index": case.index, "params": case.params, "status": status,
                       "action": None if o is None else o.get("action"),
@@ -347,10 +502,18 @@ def _status_doc(spec: SweepSpec, sweep_dir: Path, outcomes: dict[str, dict[str, 
             "finished": finished, "counts": counts, "cases": cases}
 
 
+def _register_stop_plugin(client: Any) -> None:
+    """Give every worker (present and future) the cooperative-stop plugin."""
+    from rheodem.sweep.worker_signals import CaseStopPlugin
+
+    register = getattr(client, "register_plugin", None) or client.register_worker_plugin
+    register(CaseStopPlugin())
+
+
 def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler: str | None = None,
               workers: int | None = None, retry_failed: bool = False, quiet: bool = False,
               stream: IO[str] | None = None, refresh: float = 1.0, client: Any = None,
-              on_update: Callable[[str], None] | None = None) -> SweepResult:
+              on_update: Callable[[str], None] | None = None, max_attempts: int = MAX_ATTEMPTS) -> SweepResult:
     """Run every case of a sweep on dask.distributed; returns what happened.
 
     Args:
@@ -367,9 +530,14 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
         client: an existing ``distributed.Client`` to use (then neither ``scheduler``
             nor ``workers`` start anything).
         on_update: called with each progress line (for tests and GUIs).
+        max_attempts: submissions of a case whose outcome comes back ``"interrupted"``
+            (its worker was stopped) before it is recorded as interrupted.
 
     Failures of single cases are recorded and counted, never raised. ``sweep.json``
-    is rewritten after every completed case.
+    is rewritten after every completed case. The workers get the
+    :class:`~rheodem.sweep.worker_signals.CaseStopPlugin` (cooperative stop on signals
+    and shutdown). A case whose ``run.lock`` a live process holds is not submitted
+    until that process is gone; one that returns ``"busy"`` waits the same way.
     """
     t_start = time.perf_counter()
     started = _now()
@@ -393,9 +561,11 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
     n_skipped = len(result.outcomes)
     progress = SweepProgress(len(spec.cases), skipped=n_skipped, stream=stream, quiet=quiet, interval=refresh)
 
+    deferred: dict[str, Case] = {}  # a live process elsewhere holds the case's lock
+
     def save(finished: str | None = None) -> None:
         _write_json(status_path, _status_doc(spec, result.sweep_dir, result.outcomes, started, finished,
-                                             result.n_workers, scheduler))
+                                             result.n_workers, scheduler, elsewhere=set(deferred)))
 
     def show(running: int, eta: float | None, force: bool = False) -> None:
         n_failed = sum(1 for o in result.outcomes.values() if o.get("status") == "failed")
@@ -429,23 +599,40 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
                 client = Client(cluster)
         result.n_workers = len(client.nthreads())
         result.startup_seconds = time.perf_counter() - t0
-        futures = {}
-        for case in todo:
+        _register_stop_plugin(client)
+        futures: dict[Any, Case] = {}
+        attempts: dict[str, int] = {}
+
+        def submit(case: Case) -> Any:
+            n = attempts.get(case.hash, 0) + 1
+            attempts[case.hash] = n
+            key = f"rheodem-case-{case.hash}" + ("" if n == 1 else f"-{n}")
             fut = client.submit(run_case, str(case_directory(sweep_dir, case.hash).resolve()), case.config,
-                                retry_failed, key=f"rheodem-case-{case.hash}", pure=False)
+                                retry_failed, key=key, pure=False)
             futures[fut] = case
-        keys = {f.key for f in futures}
+            return fut
+
+        pending = set()
+        for case in todo:
+            if lock_status(case_directory(sweep_dir, case.hash)).running:
+                deferred[case.hash] = case
+            else:
+                pending.add(submit(case))
         t_submit = time.perf_counter()
-        pending = set(futures)
         n_run_done = 0
-        show(0, None, force=True)
-        while pending:
-            try:
-                done, pending = wait(pending, timeout=refresh, return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                done = set()
+        show(len(deferred), None, force=True)
+        while pending or deferred:
+            done: set = set()
+            if pending:
+                try:
+                    done, pending = wait(pending, timeout=refresh, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    done = set()
+            else:
+                time.sleep(refresh)
+            completed = False
             for fut in done:
-                case = futures[fut]
+                case = futures.pop(fut)
                 try:
                     outcome = fut.result()
                 except Exception as exc:  # the worker died (KilledWorker) or the task was lost
@@ -453,11 +640,23 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
                                "error": f"{type(exc).__name__}: {exc}", "compute_seconds": 0.0,
                                "finished": _now()}
                     _write_json(case_directory(sweep_dir, case.hash) / OUTCOME_FILE, outcome)
+                fut.release()
+                if outcome.get("status") == "busy":
+                    deferred[case.hash] = case  # wait for the other holder, then decide again
+                    continue
+                if outcome.get("status") == "interrupted" and attempts[case.hash] < max_attempts:
+                    pending.add(submit(case))  # resumes from the checkpoint it just wrote
+                    continue
                 result.outcomes[case.hash] = outcome
                 n_run_done += 1
-                fut.release()
-            if not pending:
+                completed = True
+            for h, case in list(deferred.items()):
+                if not lock_status(case_directory(sweep_dir, h)).running:
+                    del deferred[h]
+                    pending.add(submit(case))
+            if not pending and not deferred:
                 t_last = time.perf_counter()
+            keys = {f.key for f in pending}
             try:
                 running = sum(1 for ks in client.processing().values() for k in ks if k in keys)
             except Exception:  # scheduler unreachable for a moment: show what we know
@@ -466,10 +665,10 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
                 slots = sum(client.nthreads().values())
             except Exception:
                 slots = len(pending)
-            running = min(running, len(pending), slots)
-            eta = progress.eta(time.perf_counter() - t_submit, n_run_done, len(pending))
-            show(running, eta, force=bool(done))
-            if done:
+            running = min(running, len(pending), slots) + len(deferred)
+            eta = progress.eta(time.perf_counter() - t_submit, n_run_done, len(pending) + len(deferred))
+            show(running, eta, force=completed)
+            if completed:
                 save()
         show(0, 0.0, force=True)
     finally:
