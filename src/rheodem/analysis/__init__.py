@@ -9,6 +9,11 @@ Modules (imported lazily, so ``from rheodem.analysis import X`` loads only what 
   :class:`ContactStatistics`, :class:`MeanSquareDisplacement`, F_a and Sr.
 - :mod:`~rheodem.analysis.clusters` -- :class:`Hydroclusters` (Lees–Edwards spanning).
 - :mod:`~rheodem.analysis.summary` -- :class:`RunAnalysis`, :func:`analyze_run` (whole run).
+- :mod:`~rheodem.analysis.cycles` -- :class:`CycleViscosity` (per-cycle eta', eta'' of a long
+  log), :func:`read_stress_columns` (fast column reader).
+- :mod:`~rheodem.analysis.transient` -- :func:`relaxation` of eta*(n), :class:`TransientCollapse`
+  (master curve of n Sr^alpha gamma0^beta).
+- :mod:`~rheodem.analysis.regimes` -- :class:`TwoRegimeFit` (power law below Sr_crit, plateau above).
 - :mod:`~rheodem.analysis.commands` -- ``rheodem analyze`` and ``rheodem report``.
 
 Each compute object takes its settings in the constructor; ``compute(...)`` returns
@@ -30,6 +35,10 @@ _EXPORTS = {
     "adhesive_force_scale": "microstructure", "relative_shear_rate": "microstructure",
     "Hydroclusters": "clusters",
     "RunAnalysis": "summary", "analyze_run": "summary",
+    "CycleViscosity": "cycles", "read_stress_columns": "cycles",
+    "TransientCollapse": "transient", "Relaxation": "transient", "StretchedExponential": "transient",
+    "relaxation": "transient",
+    "TwoRegimeFit": "regimes", "SlopeEstimate": "regimes",
 }
 
 __all__ = sorted(_EXPORTS)

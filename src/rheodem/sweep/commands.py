@@ -3,10 +3,12 @@
 - ``rheodem sweep SWEEP.toml [--out DIR] [--scheduler ADDRESS] [--workers N] [--retry-failed]
   [--dry-run] [--quiet]`` runs the cases (:func:`rheodem.sweep.execute.run_sweep`); exit 0
   when every case finished, 1 when some failed, 2 for a bad sweep file.
-- ``rheodem collect SWEEP_DIR [--window N] [--max-frames F] [--refresh]`` writes
-  ``SWEEP_DIR/results.csv`` and ``results.parquet`` (:mod:`rheodem.sweep.collect`).
-- ``rheodem figure {viscosity,budget,gaps,median-gap} SOURCE... [--out FILE]`` draws a
-  paper figure from sweep directories or results CSV files (:mod:`rheodem.sweep.figures`).
+- ``rheodem collect SWEEP_DIR [--window N] [--max-frames F] [--refresh] [--no-cycles]`` writes
+  ``SWEEP_DIR/results.csv`` and ``results.parquet``, and the per-cycle table ``cycles.csv``
+  and ``cycles.parquet`` (:mod:`rheodem.sweep.collect`).
+- ``rheodem figure {viscosity,budget,gaps,median-gap,viscosity-n,slope-n,transient} SOURCE...
+  [--out FILE]`` draws a figure from sweep directories, results CSV files and cycle tables
+  (:mod:`rheodem.sweep.figures`).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from pathlib import Path
 
 __all__ = ["register", "sweep_main", "collect_main", "figure_main"]
 
-FIGURE_NAMES = ("viscosity", "budget", "gaps", "median-gap")
+FIGURE_NAMES = ("viscosity", "budget", "gaps", "median-gap", "viscosity-n", "slope-n", "transient")
 
 
 def register(subparsers) -> None:
@@ -44,20 +46,28 @@ def register(subparsers) -> None:
     c = subparsers.add_parser(
         "collect", help="one table row per case of a sweep (results.csv, results.parquet)",
         description="Write SWEEP_DIR/results.csv and results.parquet: one row per case with the swept parameters "
-                    "(dotted keys), the derived groups and the fields of `rheodem analyze --json`.")
+                    "(dotted keys), the derived groups and the fields of `rheodem analyze --json`; and "
+                    "SWEEP_DIR/cycles.csv and cycles.parquet: one row per (case, cycle) of the oscillatory cases, "
+                    "finished or incomplete, with eta', eta'', |eta*| and eta' per stress contribution.")
     c.add_argument("sweep_dir", metavar="SWEEP_DIR", help="sweep directory written by `rheodem sweep`")
     c.add_argument("--window", type=int, default=None, metavar="N",
                    help="plateau window as in `rheodem analyze` (OS: last N cycles, default 10)")
     c.add_argument("--max-frames", type=int, default=None, metavar="F",
                    help="analyse at most F trajectory frames per case")
-    c.add_argument("--refresh", action="store_true", help="recompute every analysis (ignore analysis.json caches)")
+    c.add_argument("--refresh", action="store_true",
+                   help="recompute every analysis and per-cycle table (ignore the analysis.json, cycles.npz caches)")
+    c.add_argument("--no-cycles", action="store_true", help="do not write cycles.csv / cycles.parquet")
     c.add_argument("--quiet", action="store_true", help="no per-case progress")
     c.set_defaults(func=collect_main)
 
     f = subparsers.add_parser(
-        "figure", help="the paper's figures (viscosity, budget, gaps, median-gap) from sweeps",
-        description="Draw a figure of the paper from sweep directories and/or results CSV files: viscosity "
-                    "(Fig. 2), budget (Fig. 3), gaps (Fig. 4), median-gap (Fig. 5).")
+        "figure", help="the paper's figures (viscosity, budget, gaps, median-gap) and the transient figures "
+                       "(viscosity-n, slope-n, transient) from sweeps",
+        description="Draw a figure from sweep directories, results CSV files and cycle tables: viscosity "
+                    "(Fig. 2), budget (Fig. 3), gaps (Fig. 4), median-gap (Fig. 5); viscosity-n (Fig. 2 after n "
+                    "cycles, two-regime fits), slope-n (fitted slope vs n), transient (eta*(n) and its collapse). "
+                    "The last three need the per-cycle table: a sweep directory, a cycles.csv, or a results CSV "
+                    "with its cycles table next to it (results.csv -> cycles.csv, NAME.csv -> NAME_cycles.csv).")
     f.add_argument("name", choices=FIGURE_NAMES, help="which figure")
     f.add_argument("sources", nargs="+", metavar="SOURCE", help="sweep directories or results CSV files")
     f.add_argument("--out", metavar="FILE", default=None,
@@ -68,6 +78,14 @@ def register(subparsers) -> None:
                    help="gaps: at most K Sr columns per strain amplitude (default 4)")
     f.add_argument("--cases", default=None, metavar="HASH,...",
                    help="budget: these case hashes instead of the automatic representatives")
+    f.add_argument("--n", default=None, metavar="N,...", dest="cycle_numbers",
+                   help="viscosity-n: cycle numbers (default 40,400, plus the longest common n and the end of "
+                        "the runs); slope-n: cycle numbers (default 12 log-spaced up to the longest common n)")
+    f.add_argument("--window", type=int, default=10, metavar="W",
+                   help="viscosity-n, slope-n, transient: cycles averaged for the value after n cycles and the "
+                        "plateau window of each transient (default 10)")
+    f.add_argument("--normalise", choices=("first", "amplitude", "none"), default="first",
+                   help="transient: collapse (eta-eta_inf)/(eta_1-eta_inf) (first), /fitted amplitude, or raw eta")
     f.set_defaults(func=figure_main)
 
 
@@ -122,11 +140,11 @@ def sweep_main(args: argparse.Namespace) -> int:
 
 def collect_main(args: argparse.Namespace) -> int:
     """Entry of ``rheodem collect``."""
-    from rheodem.sweep.collect import ParquetUnavailable, collect, write_tables
+    from rheodem.sweep.collect import ParquetUnavailable, collect_tables, write_cycle_tables, write_tables
 
     try:
-        rows = collect(args.sweep_dir, window=args.window, max_frames=args.max_frames, refresh=args.refresh,
-                       progress=not args.quiet)
+        rows, cycles = collect_tables(args.sweep_dir, window=args.window, max_frames=args.max_frames,
+                                      refresh=args.refresh, progress=not args.quiet)
     except (FileNotFoundError, ValueError) as exc:
         print(f"rheodem collect: {exc}", file=sys.stderr)
         return 1
@@ -134,29 +152,57 @@ def collect_main(args: argparse.Namespace) -> int:
     for r in rows:
         counts[r["status"]] = counts.get(r["status"], 0) + 1
     summary = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "no cases"
+    status = 0
     try:
         csv_path, pq_path = write_tables(rows, args.sweep_dir)
+        print(f"wrote {csv_path} and {pq_path.name} ({len(rows)} rows: {summary})")
     except ParquetUnavailable as exc:
         print(f"wrote {Path(args.sweep_dir) / 'results.csv'} ({len(rows)} rows: {summary})")
         print(f"rheodem collect: {exc}", file=sys.stderr)
-        return 1
-    print(f"wrote {csv_path} and {pq_path.name} ({len(rows)} rows: {summary})")
-    bad = [r for r in rows if r.get("analysis_error")]
-    for r in bad:
-        print(f"rheodem collect: warning: case {r['case']}: analysis failed: {r['analysis_error']}", file=sys.stderr)
-    return 0
+        status = 1
+    if not args.no_cycles:
+        n_cases = len(cycles.cases())
+        try:
+            csv_path, pq_path = write_cycle_tables(cycles, args.sweep_dir)
+            print(f"wrote {csv_path} and {pq_path.name} ({len(cycles)} rows: {n_cases} oscillatory cases)")
+        except ParquetUnavailable as exc:
+            print(f"wrote {Path(args.sweep_dir) / 'cycles.csv'} ({len(cycles)} rows: {n_cases} oscillatory cases)")
+            if status == 0:
+                print(f"rheodem collect: {exc}", file=sys.stderr)
+            status = 1
+    for r in rows:
+        if r.get("analysis_error"):
+            print(f"rheodem collect: warning: case {r['case']}: analysis failed: {r['analysis_error']}",
+                  file=sys.stderr)
+        if r.get("cycles_error"):
+            print(f"rheodem collect: warning: case {r['case']}: per-cycle table failed: {r['cycles_error']}",
+                  file=sys.stderr)
+    return status
 
 
 def figure_main(args: argparse.Namespace) -> int:
     """Entry of ``rheodem figure``."""
-    from rheodem.sweep.figures import FIGURES, FigureError, load_rows
+    from rheodem.sweep.figures import CYCLE_FIGURES, FIGURES, FigureError, load_rows, load_tables
 
     try:
-        rows = load_rows(args.sources)
         first = Path(args.sources[0])
         out = Path(args.out) if args.out else (first if first.is_dir() else first.parent) / "figures" / \
             f"{args.name}.png"
         kwargs: dict = {}
+        if args.name in CYCLE_FIGURES:
+            rows, cycles = load_tables(args.sources)
+            kwargs = {"cycles": cycles, "window": args.window}
+            if args.cycle_numbers:
+                try:
+                    ns = [int(v) for v in args.cycle_numbers.split(",") if v.strip()]
+                except ValueError:
+                    raise FigureError(f"--n: not a list of integers: {args.cycle_numbers!r}") from None
+                if args.name in ("viscosity-n", "slope-n"):
+                    kwargs["ns"] = ns
+            if args.name == "transient":
+                kwargs["normalise"] = args.normalise
+        else:
+            rows = load_rows(args.sources)
         if args.name == "gaps":
             kwargs = {"kind": args.kind, "max_columns": args.max_columns}
         elif args.name == "budget" and args.cases:

@@ -17,6 +17,24 @@ directories, or ``results.csv`` files read back), so the committed tables of
 - ``median-gap`` (Fig. 5): median gaps of OS cases against Sr, repulsive (circles) and
   adhesive (stars), with <h>_SS dashed.
 
+Figures of the transient (they also need the per-cycle table, ``cycles.csv``):
+
+- ``viscosity-n`` (Fig. 2 at fixed cycle numbers): |eta*| of OS cases after n cycles
+  (mean of cycles n - window + 1 .. n, i.e. the plateau estimate a run stopped at n
+  would give; default n = 40, 400 and the longest n common to all cases of a series)
+  and at the end of each finished run (filled: steady, open: capped / drifting), with
+  SS eta_R, against Sr, and the two-regime fit (:class:`rheodem.analysis.regimes.TwoRegimeFit`)
+  of each series at each n; one panel per kind.
+- ``slope-n``: the two-regime slope s (± SE, 95 % profile-likelihood band) of each
+  series against n (filled where the two-regime model is preferred).
+- ``transient``: eta*(n) of every OS case (log n) and its collapse against
+  n Sr^alpha gamma0^beta (:class:`rheodem.analysis.transient.TransientCollapse`), per
+  group of series that differ only in gamma0 and the force level.
+
+A *series* is the cases that share everything but the force level (``repulsion.sr``,
+``repulsion.force``, ``attraction.hamaker``) and the seed: same sweep, flow, gamma0,
+omega and other swept keys (:func:`series_key`).
+
 Kind of a case: ``adhesive`` when it has attraction (``attraction_force_at_contact``),
 else ``repulsive`` when it has repulsion (``repulsion_force``), else ``none`` (left out).
 Figures are written with matplotlib's Agg canvas (no display needed).
@@ -35,9 +53,12 @@ import numpy as np
 
 from rheodem.config import SCHEMA
 
-__all__ = ["FigureError", "PowerLaw", "fit_power_law", "load_rows", "ViscositySeries", "viscosity_series", "case_kind", "relative_rate",
-           "figure_viscosity", "figure_budget", "figure_gaps", "figure_median_gap", "FIGURES",
-           "CONTRIBUTIONS"]
+__all__ = ["FigureError", "PowerLaw", "fit_power_law", "load_rows", "load_tables", "ViscositySeries",
+           "viscosity_series", "case_kind", "relative_rate", "series_key", "FORCE_KEYS",
+           "CaseCycles", "case_cycle_series", "ViscosityAtCycle", "viscosity_at_cycles", "SlopeSeries",
+           "slopes_vs_cycles", "transient_collapses",
+           "figure_viscosity", "figure_budget", "figure_gaps", "figure_median_gap", "figure_viscosity_n",
+           "figure_slope_n", "figure_transient", "FIGURES", "CYCLE_FIGURES", "CONTRIBUTIONS"]
 
 #: Stress contributions in budget order (``budget_values.<c>.value``).
 CONTRIBUTIONS = ("stokes", "lubrication", "contact_normal", "contact_tangential", "repulsion", "attraction")
@@ -63,10 +84,79 @@ def load_rows(sources: Sequence[str | Path], **collect_settings: Any) -> list[di
         if p.is_dir():
             rows.extend(collect(p, **collect_settings))
         elif p.is_file():
+            if _is_cycle_table(p):
+                continue
             rows.extend(read_results_csv(p))
         else:
             raise FileNotFoundError(f"{p}: neither a sweep directory nor a results CSV file")
     return [r for r in rows if r.get("status") == "finished" and r.get("flow") is not None]
+
+
+def _is_cycle_table(path: Path) -> bool:
+    """A ``cycles.csv`` / ``cycles.parquet`` (has the per-cycle columns) rather than a results table."""
+    if path.suffix == ".parquet":
+        try:
+            import pyarrow.parquet as pq
+
+            names = set(pq.read_schema(path).names)
+        except Exception:  # noqa: BLE001 - not a readable parquet file: not a cycle table
+            return False
+    else:
+        try:
+            with path.open() as fh:
+                names = {c.strip().strip('"') for c in fh.readline().split(",")}
+        except (OSError, UnicodeDecodeError):
+            return False
+    return {"case", "n", "gamma_tot", "eta_star"} <= names
+
+
+def _sibling_cycles(path: Path) -> Path | None:
+    """The cycle table written next to a results CSV: ``cycles.csv`` next to ``results.csv``,
+    ``NAME_cycles.csv`` next to ``NAME.csv`` (or the ``.parquet`` of either)."""
+    stems = ["cycles"] if path.stem == "results" else [f"{path.stem}_cycles", f"{path.stem}.cycles"]
+    for stem in stems:
+        for ext in (".csv", ".parquet"):
+            q = path.with_name(stem + ext)
+            if q.is_file():
+                return q
+    return None
+
+
+def load_tables(sources: Sequence[str | Path], **collect_settings: Any):
+    """``(rows, cycles)``: finished result rows (as :func:`load_rows`) and the per-cycle table.
+
+    Sources: sweep directories (collected, caches used), results CSV files (their cycle
+    table is picked up next to them, see :func:`_sibling_cycles`) and cycle tables
+    (``cycles.csv`` / ``.parquet``, recognised by their columns). ``cycles`` is None
+    when no source has one.
+    """
+    from rheodem.sweep.collect import CycleTable, collect_tables, read_cycle_table, read_results_csv
+
+    rows: list[dict[str, Any]] = []
+    tables = []
+    seen: set[Path] = set()
+    for src in sources:
+        p = Path(src)
+        if p.is_dir():
+            r, t = collect_tables(p, **collect_settings)
+            rows.extend(r)
+            tables.append(t)
+        elif p.is_file():
+            if _is_cycle_table(p):
+                if p.resolve() not in seen:
+                    seen.add(p.resolve())
+                    tables.append(read_cycle_table(p))
+                continue
+            rows.extend(read_results_csv(p))
+            sib = _sibling_cycles(p)
+            if sib is not None and sib.resolve() not in seen:
+                seen.add(sib.resolve())
+                tables.append(read_cycle_table(sib))
+        else:
+            raise FileNotFoundError(f"{p}: neither a sweep directory nor a results or cycles table")
+    rows = [r for r in rows if r.get("status") == "finished" and r.get("flow") is not None]
+    cycles = CycleTable.concat(tables) if tables else None
+    return rows, (cycles if cycles is not None and len(cycles) else None)
 
 
 def case_kind(row: dict[str, Any]) -> str:
@@ -96,21 +186,50 @@ def _viscosity(row: dict[str, Any]) -> tuple[float | None, float | None]:
     return row.get("eta_r"), row.get("eta_r_err")
 
 
-def _series_key(row: dict[str, Any]) -> tuple:
+#: Swept keys that set the force level (the abscissa Sr of a series), and the seed (replicas):
+#: cases that differ only in these belong to one series.
+FORCE_KEYS = frozenset({"repulsion.sr", "repulsion.force", "attraction.hamaker", "system.seed"})
+_KEY_SHOWN = {"flow.strain_amplitude", "flow.angular_frequency", "system.size_ratio", "flow.type"}
+
+
+def _other_keys(row: dict[str, Any]) -> list[tuple[str, Any]]:
+    """Swept configuration keys (``section.key``) of a row other than the force level and seed."""
+    out = []
+    for k in sorted(row):
+        sec, dot, key = k.partition(".")
+        if not dot or k in FORCE_KEYS or row[k] is None or sec not in SCHEMA or key not in SCHEMA[sec]:
+            continue
+        out.append((k, row[k]))
+    return out
+
+
+def series_key(row: dict[str, Any], with_amplitude: bool = True) -> tuple:
+    """Key of the series of a case: sweep, flow, (gamma0), omega and every other swept key
+    except :data:`FORCE_KEYS` (so seeds and force levels are points of one series)."""
     key: list[Any] = [row.get("sweep"), row.get("flow")]
     if _is_os(row):
-        key += [row.get("strain_amplitude"), row.get("angular_frequency")]
-    if row.get("system.size_ratio") is not None:
-        key.append(("size_ratio", row.get("system.size_ratio")))
+        key += [row.get("strain_amplitude") if with_amplitude else None, row.get("angular_frequency")]
+    for k, v in _other_keys(row):
+        if k == "flow.strain_amplitude" and not with_amplitude:
+            continue
+        key.append((k, json.dumps(v, sort_keys=True, default=str)))
     return tuple(key)
 
 
-def _series_label(row: dict[str, Any], many_sweeps: bool) -> str:
+_series_key = series_key  # the name used by the figures before it became public
+
+
+def _series_label(row: dict[str, Any], many_sweeps: bool, with_amplitude: bool = True) -> str:
     lab = "OS" if _is_os(row) else "SS"
     if _is_os(row):
-        lab += f" $\\gamma_0$={row.get('strain_amplitude'):g} $\\omega$={row.get('angular_frequency'):g}"
+        if with_amplitude:
+            lab += f" $\\gamma_0$={row.get('strain_amplitude'):g}"
+        lab += f" $\\omega$={row.get('angular_frequency'):g}"
     if row.get("system.size_ratio") is not None:
         lab += f" $\\lambda$={row['system.size_ratio']:g}"
+    for k, v in _other_keys(row):
+        if k not in _KEY_SHOWN:
+            lab += f" {k.partition('.')[2]}={v:g}" if isinstance(v, (int, float)) else f" {k.partition('.')[2]}={v}"
     if many_sweeps:
         lab += f" [{row.get('sweep')}]"
     return lab
@@ -425,10 +544,469 @@ def figure_median_gap(rows: list[dict[str, Any]], out: str | Path) -> Path:
     return _save(fig, out)
 
 
+# ---------------------------------------------------------------------- transients
+@dataclass
+class CaseCycles:
+    """One oscillatory case of the cycle table, with what the figures need.
+
+    Attributes:
+        case: hash; meta: the case's constants (cycle table) updated with its results row
+            (finished cases); kind: ``repulsive``/``adhesive``; sr: its relative shear rate
+            (None when unknown, e.g. Sr_attr of an unfinished case); gamma0: strain amplitude;
+        n, eta_star: cycle numbers (1-based) and |eta*| per cycle (relative);
+        final: ``(value, err)`` of the finished run's plateau (None if not finished);
+        state: ``"steady"``, ``"capped"``, ``"not steady"`` (finished, drift test failed)
+            or ``"running"`` (not finished).
+    """
+
+    case: str
+    meta: dict[str, Any]
+    kind: str
+    sr: float | None
+    gamma0: float
+    n: np.ndarray
+    eta_star: np.ndarray
+    final: tuple[float, float] | None
+    state: str
+
+
+def _cycles_or_error(cycles: Any, name: str):
+    from rheodem.sweep.collect import CycleTable, read_cycle_table
+
+    if cycles is None:
+        raise FigureError(f"{name} needs the per-cycle table: give a sweep directory, a cycles.csv, or a "
+                          "results CSV with its cycle table next to it (written by `rheodem collect`)")
+    if isinstance(cycles, (str, Path)):
+        cycles = read_cycle_table(cycles)
+    if isinstance(cycles, dict):
+        cycles = CycleTable({k: np.asarray(v) for k, v in cycles.items()})
+    if not isinstance(cycles, CycleTable):
+        raise FigureError(f"{name}: cycles must be a CycleTable, a dict of columns or a path, got "
+                          f"{type(cycles).__name__}")
+    missing = [c for c in ("case", "kind", "n", "eta_star", "strain_amplitude") if c not in cycles]
+    if missing:
+        raise FigureError(f"{name}: the cycle table has no column {', '.join(missing)}")
+    return cycles
+
+
+def case_cycle_series(rows: list[dict[str, Any]], cycles: Any) -> list[CaseCycles]:
+    """The oscillatory cases of a cycle table, merged with their result rows by case hash."""
+    table = _cycles_or_error(cycles, "the cycle figures")
+    by_row = {r.get("case"): r for r in rows}
+    out: list[CaseCycles] = []
+    for case, idx in table.by_case().items():
+        meta = table.case_constants(idx)
+        row = by_row.get(case)
+        if row is not None:
+            meta.update({k: v for k, v in row.items() if v is not None})
+        kind = meta.get("kind") or case_kind(meta)
+        if kind not in ("repulsive", "adhesive") or meta.get("flow", "oscillatory") != "oscillatory":
+            continue
+        n = np.asarray(table["n"][idx], dtype=np.int64)
+        y = np.asarray(table["eta_star"][idx], dtype=np.float64)
+        order = np.argsort(n, kind="stable")
+        n, y = n[order], y[order]
+        ok = np.isfinite(y)
+        n, y = n[ok], y[ok]
+        g0 = meta.get("strain_amplitude")
+        if not n.size or g0 is None:
+            continue
+        final = None
+        state = "running"
+        if row is not None and row.get("eta_star") is not None:
+            final = (float(row["eta_star"]), float(row.get("eta_star_err") or 0.0))
+            reason = row.get("stop_reason")
+            if reason == "steady" or (reason != "cap" and row.get("steady") is True):
+                state = "steady"
+            elif reason == "cap":
+                state = "capped"
+            else:
+                state = "not steady"
+        v = meta.get("sr_attr") if kind == "adhesive" else meta.get("sr_repl")
+        sr = float(v) if isinstance(v, (int, float)) and math.isfinite(float(v)) and float(v) > 0 else None
+        out.append(CaseCycles(case, meta, kind, sr, float(g0), n, y, final, state))
+    return out
+
+
+def _value_at(c: CaseCycles, n: int, window: int) -> tuple[float, float] | None:
+    """Mean and block-averaged error of |eta*| over cycles n - window + 1 .. n (None if not all run)."""
+    from rheodem.analysis.statistics import block_average
+
+    lo = n - window
+    sel = (c.n > lo) & (c.n <= n)
+    if int(sel.sum()) < window or c.n[-1] < n:
+        return None
+    b = block_average(c.eta_star[sel])
+    return float(b.mean), float(b.err) if math.isfinite(b.err) else 0.0
+
+
+@dataclass
+class ViscosityAtCycle:
+    """One series of ``viscosity-n`` at one cycle number.
+
+    Attributes:
+        kind, label, key: the series; n: the cycle number, or ``"final"`` (the end of each
+            finished run); sr, eta, err: points (sorted by Sr); state: per point ``steady``,
+            ``capped``, ``not steady`` or ``running`` (for ``n`` given: the case's state at
+            its end); cases: their hashes; fit: :class:`~rheodem.analysis.regimes.TwoRegimeFit`
+            (None with fewer than 3 points at 2 distinct Sr).
+    """
+
+    kind: str
+    label: str
+    key: tuple
+    n: int | str
+    sr: np.ndarray
+    eta: np.ndarray
+    err: np.ndarray
+    state: list[str]
+    cases: list[str]
+    fit: Any
+
+
+def _fit_regimes(sr: np.ndarray, eta: np.ndarray, err: np.ndarray):
+    from rheodem.analysis.regimes import TwoRegimeFit
+
+    use_err = err.size and np.all(np.isfinite(err) & (err > 0))
+    try:
+        return TwoRegimeFit().compute(sr, eta, err if use_err else None)
+    except ValueError:
+        return None
+
+
+def _grouped(cases: list[CaseCycles], with_amplitude: bool = True) -> dict[tuple, list[CaseCycles]]:
+    groups: dict[tuple, list[CaseCycles]] = defaultdict(list)
+    for c in cases:
+        if c.sr is not None:
+            groups[(c.kind,) + series_key(c.meta, with_amplitude)].append(c)
+    return dict(sorted(groups.items(), key=lambda kv: str(kv[0])))
+
+
+def viscosity_at_cycles(rows: list[dict[str, Any]], cycles: Any, ns: Sequence[int] = (40, 400),
+                        window: int = 10, common: bool = True, final: bool = True) -> list[ViscosityAtCycle]:
+    """|eta*| of each OS series at the cycle numbers ``ns`` (and the longest common n, and the
+    end of the runs), with a two-regime fit per series and n.
+
+    The value after n cycles is the mean of cycles ``n - window + 1 .. n`` (what the plateau
+    of a run stopped at n would be), its error the block-averaged standard error; a case
+    enters at n only when it ran all of those cycles.
+    """
+    if window < 1:
+        raise FigureError(f"window must be >= 1 cycle, got {window}")
+    bad = [n for n in ns if int(n) < window]
+    if bad:
+        raise FigureError(f"cycle numbers {bad} are below the window ({window} cycles)")
+    out: list[ViscosityAtCycle] = []
+    for key, g in _grouped(case_cycle_series(rows, cycles)).items():
+        g = sorted(g, key=lambda c: c.sr)
+        levels: list[int | str] = sorted({int(n) for n in ns})
+        if common:
+            nc = int(min(c.n[-1] for c in g))
+            if nc >= window and nc not in levels:
+                levels.append(nc)
+        if final:
+            levels.append("final")
+        label = _series_label(g[0].meta, False)
+        for lev in levels:
+            pts = []
+            for c in g:
+                v = c.final if lev == "final" else _value_at(c, int(lev), window)
+                if v is not None:
+                    pts.append((c.sr, v[0], v[1], c.state, c.case))
+            if not pts:
+                continue
+            sr = np.array([p[0] for p in pts])
+            eta = np.array([p[1] for p in pts])
+            err = np.array([p[2] for p in pts])
+            out.append(ViscosityAtCycle(key[0], label, key, lev, sr, eta, err, [p[3] for p in pts],
+                                        [p[4] for p in pts], _fit_regimes(sr, eta, err)))
+    return out
+
+
+def _fit_text(fit: Any) -> str:
+    if fit is None:
+        return "no fit"
+    txt = fit.label()
+    if fit.preferred != "two_regime" and math.isfinite(fit.slope):
+        txt += f"; 2-regime s = {fit.slope:+.3f}" + (f" ± {fit.slope_err:.3f}" if math.isfinite(fit.slope_err) else "")
+    return txt
+
+
+def _draw_fit(ax, fit: Any, color: Any) -> None:
+    if fit is None:
+        return
+    xx = np.geomspace(fit.sr.min(), fit.sr.max(), 80)
+    ax.plot(xx, fit(xx, model=fit.preferred), "--" if fit.preferred == "two_regime" else ":", color=color, lw=1)
+
+
+def _ss_series(rows: list[dict[str, Any]], kind: str) -> list[ViscositySeries]:
+    return [s for s in viscosity_series(rows) if s.kind == kind and s.flow == "steady"]
+
+
+def figure_viscosity_n(rows: list[dict[str, Any]], out: str | Path, cycles: Any = None,
+                       ns: Sequence[int] = (40, 400), window: int = 10, common: bool = True,
+                       final: bool = True) -> Path:
+    """Fig. 2 at fixed cycle numbers: |eta*|(n) of OS series and SS eta_R vs Sr, two-regime fits."""
+    cycles = _cycles_or_error(cycles, "viscosity-n")
+    series = viscosity_at_cycles(rows, cycles, ns, window, common, final)
+    kinds = [k for k in ("repulsive", "adhesive") if any(s.kind == k for s in series)]
+    if not kinds:
+        raise FigureError("no oscillatory repulsive or adhesive case with an Sr and enough cycles in the cycle table")
+    fig, axes = _new_figure(len(kinds), width=6.5, height=5.0)
+    cmap = _cmap("plasma")
+    for ax, kind, letter in zip(axes[0], kinds, "ab"):
+        mine = [s for s in series if s.kind == kind]
+        keys = list(dict.fromkeys(s.key for s in mine))
+        markers = dict(zip(keys, "osD^v<>ph*" * 4))
+        nums = sorted({s.n for s in mine if s.n != "final"})
+        colors = {n: cmap(0.85 * k / max(len(nums) - 1, 1)) for k, n in enumerate(nums)}
+        colors["final"] = "k"
+        for s in mine:
+            col = colors[s.n]
+            mk = markers[s.key]
+            end = s.n == "final"
+            filled = np.array([st == "steady" for st in s.state]) if end else np.ones(s.sr.size, bool)
+            tag = "end of run" if end else f"n = {s.n}"
+            label = f"{s.label}, {tag}: {_fit_text(s.fit)}"
+            ms, z = (8, 4) if end else (5, 3)
+            ax.errorbar(s.sr, s.eta, yerr=s.err, fmt="none", ecolor=col, elinewidth=0.8, zorder=2)
+            if filled.any():
+                ax.plot(s.sr[filled], s.eta[filled], mk, color=col, ms=ms, ls="none", label=label, zorder=z,
+                        alpha=0.9 if end else 1.0)
+            if (~filled).any():
+                ax.plot(s.sr[~filled], s.eta[~filled], mk, mfc="white", mec=col, mew=1.5, ms=ms, ls="none",
+                        zorder=z + 1, label=None if filled.any() else label)
+            _draw_fit(ax, s.fit, col)
+        for ss in _ss_series(rows, kind):
+            label = ss.label + (f": {ss.fit.label()}" if ss.fit is not None else "")
+            ax.errorbar(ss.sr, ss.eta, yerr=ss.err, fmt="s-", color="0.4", ms=4, lw=1, label=label, zorder=2)
+            ax.fill_between(ss.sr, ss.eta - ss.err, ss.eta + ss.err, color="0.4", alpha=0.15, lw=0)
+        ax.plot([], [], "o", color="k", label="end of run: filled steady, open capped / drifting")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(r"Sr$_{repl.}$" if kind == "repulsive" else r"Sr$_{attr.}$ (measured)")
+        ax.set_ylabel(r"$|\eta^*_R|$ after n cycles (OS), $\eta_R$ (SS)")
+        ax.set_title(f"({letter}) {kind}, window {window} cycles")
+        ax.legend(fontsize=5.5, loc="best")
+    return _save(fig, out)
+
+
+@dataclass
+class SlopeSeries:
+    """The two-regime slope of one series against the cycle number.
+
+    Attributes:
+        kind, label, key: the series; n: cycle numbers; slope, err: s and its SE;
+        ci_low, ci_high: its profile-likelihood 95 % interval; preferred: the model chosen
+        at each n (``plateau``, ``power_law``, ``two_regime``); n_points: points per fit.
+    """
+
+    kind: str
+    label: str
+    key: tuple
+    n: np.ndarray
+    slope: np.ndarray
+    err: np.ndarray
+    ci_low: np.ndarray
+    ci_high: np.ndarray
+    preferred: list[str]
+    n_points: np.ndarray
+
+
+def slopes_vs_cycles(rows: list[dict[str, Any]], cycles: Any, ns: Sequence[int] | None = None,
+                     window: int = 10, n_levels: int = 12) -> list[SlopeSeries]:
+    """Two-regime slope of each OS series at cycle numbers ``ns`` (default: ``n_levels``
+    log-spaced values from ``window`` to the longest n common to the series' cases)."""
+    if window < 1:
+        raise FigureError(f"window must be >= 1 cycle, got {window}")
+    out: list[SlopeSeries] = []
+    for key, g in _grouped(case_cycle_series(rows, cycles)).items():
+        nc = int(min(c.n[-1] for c in g))
+        if ns is None:
+            if nc < window:
+                continue
+            levels = np.unique(np.geomspace(window, nc, n_levels).round().astype(int))
+        else:
+            levels = np.array(sorted({int(n) for n in ns if int(n) >= window}), dtype=int)
+        res = []
+        for n in levels:
+            pts = [(c.sr, *v) for c in g if (v := _value_at(c, int(n), window)) is not None]
+            if len(pts) < 3:
+                continue
+            a = np.array(pts)
+            fit = _fit_regimes(a[:, 0], a[:, 1], a[:, 2])
+            if fit is None or not math.isfinite(fit.slope):
+                continue
+            lo, hi = fit.slope_ci
+            res.append((n, fit.slope, fit.slope_err, lo, hi, fit.preferred, fit.n))
+        if not res:
+            continue
+        cols = list(zip(*res))
+        out.append(SlopeSeries(key[0], _series_label(g[0].meta, False), key, np.array(cols[0]),
+                               np.array(cols[1], float), np.array(cols[2], float), np.array(cols[3], float),
+                               np.array(cols[4], float), list(cols[5]), np.array(cols[6])))
+    return out
+
+
+def figure_slope_n(rows: list[dict[str, Any]], out: str | Path, cycles: Any = None,
+                   ns: Sequence[int] | None = None, window: int = 10) -> Path:
+    """The fitted slope s(n) of each OS series, ± SE with its 95 % band; the paper's ±1/5 dashed."""
+    cycles = _cycles_or_error(cycles, "slope-n")
+    series = slopes_vs_cycles(rows, cycles, ns, window)
+    kinds = [k for k in ("repulsive", "adhesive") if any(s.kind == k for s in series)]
+    if not kinds:
+        raise FigureError("no oscillatory series with at least 3 cases at 2 Sr and enough cycles for a slope")
+    fig, axes = _new_figure(len(kinds), width=5.5, height=4.2)
+    for ax, kind, letter in zip(axes[0], kinds, "ab"):
+        for k, s in enumerate(x for x in series if x.kind == kind):
+            col = f"C{k % 10}"
+            ax.fill_between(s.n, np.where(np.isfinite(s.ci_low), s.ci_low, np.nan),
+                            np.where(np.isfinite(s.ci_high), s.ci_high, np.nan), color=col, alpha=0.15, lw=0)
+            ax.errorbar(s.n, s.slope, yerr=np.where(np.isfinite(s.err), s.err, 0.0), fmt="-", color=col, lw=1,
+                        label=s.label)
+            two = np.array([p == "two_regime" for p in s.preferred])
+            ax.plot(s.n[two], s.slope[two], "o", color=col, ms=5)
+            ax.plot(s.n[~two], s.slope[~two], "o", mfc="white", mec=col, ms=5)
+        target = 0.2 if kind == "repulsive" else -0.2
+        ax.axhline(target, color="k", ls="--", lw=0.8, label=f"paper: {target:+.1f}")
+        ax.axhline(0.0, color="0.5", ls=":", lw=0.8)
+        ax.plot([], [], "o", mfc="white", mec="k", label="open: plateau / power law preferred")
+        ax.set_xscale("log")
+        ax.set_xlabel("cycles n")
+        ax.set_ylabel(r"slope s of $|\eta^*_R|$ vs Sr (two-regime fit)")
+        ax.set_title(f"({letter}) {kind}, window {window} cycles")
+        ax.legend(fontsize=6)
+    return _save(fig, out)
+
+
+def transient_collapses(rows: list[dict[str, Any]], cycles: Any, window: int = 10,
+                        **collapse_settings: Any) -> list[tuple[str, list[CaseCycles], Any]]:
+    """Per group of OS series that differ only in gamma0 (and the force level): ``(label, cases,
+    TransientCollapse or the reason it could not be computed)``."""
+    from rheodem.analysis.transient import TransientCollapse
+
+    out = []
+    for key, g in _grouped(case_cycle_series(rows, cycles), with_amplitude=False).items():
+        g = [c for c in g if c.n.size >= max(window, 3) and c.n[0] == 1]
+        if not g:
+            continue
+        g.sort(key=lambda c: (c.gamma0, c.sr))
+        label = f"{key[0]} " + _series_label(g[0].meta, False, with_amplitude=False)
+        try:
+            tc = TransientCollapse(window=window, **collapse_settings).compute(
+                [c.eta_star for c in g], [c.sr for c in g], [c.gamma0 for c in g], n=[c.n for c in g])
+        except ValueError as exc:
+            tc = str(exc)
+        out.append((label, g, tc))
+    return out
+
+
+def _thin(n: np.ndarray, y: np.ndarray, per_decade: int = 60) -> tuple[np.ndarray, np.ndarray]:
+    """Every point up to n = 100, then means in log-n bins (for drawing long series)."""
+    if n.size <= 200:
+        return n, y
+    keep = n <= 100
+    ln = np.log10(n[~keep])
+    b = np.floor(ln * per_decade).astype(np.int64)
+    b -= b[0]
+    cnt = np.bincount(b)
+    nz = cnt > 0
+    nn = 10.0 ** (np.bincount(b, weights=ln)[nz] / cnt[nz])
+    yy = np.bincount(b, weights=y[~keep])[nz] / cnt[nz]
+    return np.concatenate([n[keep], nn]), np.concatenate([y[keep], yy])
+
+
+def figure_transient(rows: list[dict[str, Any]], out: str | Path, cycles: Any = None, window: int = 10,
+                     max_groups: int = 4, n_bootstrap: int = 100, normalise: str = "first") -> Path:
+    """eta*(n) of every OS case and its collapse against n Sr^alpha gamma0^beta, per group."""
+    cycles = _cycles_or_error(cycles, "transient")
+    groups = transient_collapses(rows, cycles, window, n_bootstrap=n_bootstrap, normalise=normalise)
+    if not groups:
+        raise FigureError(f"no oscillatory case with an Sr and at least {max(window, 3)} cycles in the cycle table")
+    groups = groups[:max_groups]
+    fig, axes = _new_figure(2, len(groups), width=5.5, height=4.0)
+    cmap = _cmap("viridis")
+    styles = ["-", "--", ":", "-."]
+    for r, (label, g, tc) in enumerate(groups):
+        ax0, ax1 = axes[r, 0], axes[r, 1]
+        lsr = np.log10([c.sr for c in g])
+        span = max(float(np.ptp(lsr)), 1e-9)
+        g0s = sorted({c.gamma0 for c in g})
+        for i, c in enumerate(g):
+            col = cmap((lsr[i] - lsr.min()) / span)
+            ls = styles[g0s.index(c.gamma0) % len(styles)]
+            ax0.plot(*_thin(c.n.astype(float), c.eta_star), ls, color=col, lw=0.9)
+        for k, g0 in enumerate(g0s):
+            ax0.plot([], [], styles[k % len(styles)], color="k", label=f"$\\gamma_0$={g0:g}")
+        ax0.set_xscale("log")
+        ax0.set_xlabel("cycles n")
+        ax0.set_ylabel(r"$|\eta^*_R|(n)$")
+        ax0.set_title(f"{label}; colour: log10 Sr {lsr.min():.1f} .. {lsr.max():.1f}", fontsize=7)
+        ax0.legend(fontsize=6)
+        if isinstance(tc, str):
+            ax1.text(0.5, 0.5, f"no collapse fit:\n{tc}", ha="center", va="center", fontsize=7, wrap=True,
+                     transform=ax1.transAxes)
+            ax1.set_axis_off()
+            continue
+        for j, i in enumerate(tc.included):
+            c = g[int(i)]
+            col = cmap((lsr[int(i)] - lsr.min()) / span)
+            ls = styles[g0s.index(c.gamma0) % len(styles)]
+            xx, yy = _thin(tc.x(int(i)), tc.y[int(i)])
+            ax1.plot(xx, yy, ls, color=col, lw=0.9)
+        mx, my, mk = tc.master_curve
+        ax1.plot(mx[mk >= 2], my[mk >= 2], "-", color="r", lw=1.5, alpha=0.7, label="master curve (mean)")
+        ax1.set_xscale("log")
+        what = {"first": r"$(\eta^*-\eta_\infty)/(\eta^*_1-\eta_\infty)$",
+                "amplitude": r"$(\eta^*-\eta_\infty)/\Delta$", "none": r"$|\eta^*_R|$"}[tc.normalise]
+        ax1.set_ylabel(what)
+        bt = f"$\\beta$={tc.beta:+.2f}" if tc.beta_fitted else "$\\beta$=0"
+        ax1.set_xlabel(f"$n\\,$Sr$^{{\\alpha}}\\gamma_0^{{\\beta}}$, $\\alpha$={tc.alpha:+.2f}, {bt}")
+        title = tc.label(multiline=True)
+        alt = _alternative_exponents(tc, g, window)
+        if alt:
+            title += f"\n{alt}"
+        ax1.set_title(title, fontsize=7)
+        if tc.excluded:
+            ax1.plot([], [], " ", label=f"{len(tc.excluded)} series without a transient left out")
+        ax1.legend(fontsize=6)
+    return _save(fig, out)
+
+
+def _alternative_exponents(tc: Any, cases: list[CaseCycles], window: int) -> str:
+    """The exponents with the other normalisation (first cycle <-> fitted amplitude): a check of
+    the systematic error of normalising by the first cycle (see TransientCollapse)."""
+    from rheodem.analysis.transient import TransientCollapse
+
+    other = {"first": "amplitude", "amplitude": "first"}.get(tc.normalise)
+    if other is None:
+        return ""
+    try:
+        alt = TransientCollapse(normalise=other, fit_beta=tc.fit_beta, window=window, n_bootstrap=0).compute(
+            [c.eta_star for c in cases], [c.sr for c in cases], [c.gamma0 for c in cases], n=[c.n for c in cases])
+    except ValueError:
+        return ""
+    txt = f"with normalise={other}: α = {alt.alpha:+.2f}"
+    if alt.beta_fitted:
+        txt += f", β = {alt.beta:+.2f}"
+    return txt + f", Q = {alt.quality:.2g}"
+
+
+def _cmap(name: str):
+    import matplotlib
+
+    return matplotlib.colormaps[name]
+
+
 #: Figure name (as in ``rheodem figure NAME``) -> drawing function ``(rows, out) -> path``.
 FIGURES: dict[str, Callable[..., Path]] = {
     "viscosity": figure_viscosity,
     "budget": figure_budget,
     "gaps": figure_gaps,
     "median-gap": figure_median_gap,
+    "viscosity-n": figure_viscosity_n,
+    "slope-n": figure_slope_n,
+    "transient": figure_transient,
 }
+#: Figures that also need the per-cycle table (keyword ``cycles``).
+CYCLE_FIGURES = frozenset({"viscosity-n", "slope-n", "transient"})
