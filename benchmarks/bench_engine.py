@@ -61,30 +61,29 @@ def run_case(name: str, steps: int) -> dict:
     """Time one case in this process."""
     import numpy as np
 
-    from rheodem.integrators.inertial import N_SAMPLE_COLS
     from rheodem.simulation import Simulation
 
     spec = CASES[name]
     cfg = case_config(spec["n"], spec["flow"])
     t0 = time.perf_counter()
     sim = Simulation(cfg, "/tmp/rheodem-bench-unused", quiet=True)
-    st, _ = sim.initial_state()
+    st = sim.initial_state()
+    integ = sim.integrator
     setup = time.perf_counter() - t0
-    samples = np.zeros((steps // sim.schedule.sample_every + 2, N_SAMPLE_COLS))
-    sim.advance(st, 50, samples)  # compile / load the kernels
+    integ.advance(st, np.inf, 50)  # compile / load the kernels
     chunk = max(1, min(steps, 20000 if spec["n"] <= 500 else 2000))
     done = 0
     rebuilds0 = st.rebuilds
     t0 = time.perf_counter()
     while done < steps:
         k = min(chunk, steps - done)
-        sim.advance(st, k, samples)
+        integ.advance(st, np.inf, k)
         done += k
     wall = time.perf_counter() - t0
     per_step = wall / steps
-    unit = sim.schedule.steps_per_unit
+    unit = sim.schedule.unit_time / integ.dt
     return {
-        "case": name, "N": spec["n"], "phi": round(sim.phi, 6), "flow": spec["flow"], "steps": steps,
+        "case": name, "N": spec["n"], "phi": round(sim.system.phi, 6), "flow": spec["flow"], "steps": steps,
         "wall_s": wall, "s_per_step": per_step, "us_per_particle_step": 1e6 * per_step / spec["n"],
         "steps_per_unit": unit,
         "s_per_unit": per_step * unit,  # per unit strain (SS) or per cycle (OS)

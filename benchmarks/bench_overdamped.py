@@ -57,19 +57,23 @@ def case_config(kind: str, n: int = 500):
     return resolve_config(raw)
 
 
-def _advance_time(sim, st, duration, samples):
-    t_stop = st.time + duration
+def _advance_time(sim, st, duration):
+    """Advance by ``duration`` on the schedule's grid (samples, frames, end): whole sample
+    intervals, so the integrator's own clip points are respected."""
+    sdt = sim.schedule.sample_dt
+    t_stop = (np.floor(st.time / sdt + 1e-9) + max(1, round(duration / sdt))) * sdt
     while st.time < t_stop * (1 - 1e-12):
-        sim.advance_to(st, t_stop, 10_000, samples)
+        sim.integrator.advance(st, t_stop, 10_000)
 
 
 def split_step(sim, st) -> dict:
     """Component timings [s] on the state: neighbours (one rebuild), geometry+coefficients,
     right-hand side, preconditioner, one CG iteration, finish."""
-    from rheodem.integrators import overdamped as O
+    from rheodem.integrators.overdamped import assembly as A, solver as O
     from rheodem.neighbors import build_pairs
 
-    L = sim.box
+    s = sim.system
+    L = s.box
     P, n = len(st.pair_i), st.n
     geo = np.zeros((P, O.N_GEO))
     mode = np.zeros(P, np.int8)
@@ -80,7 +84,8 @@ def split_step(sim, st) -> dict:
     U = np.ascontiguousarray(np.concatenate([st.velocity, st.omega], axis=1))
     delta = L.offset(sim.flow.strain(st.time))
     rate = sim.flow.rate(st.time)
-    dt = max(st.dt_next, 1e-6)
+    dt = max(sim.integrator.dt_cur, 1e-6)
+    ns = np.zeros(0, np.int8)
 
     def tm(f, *a, k=20):
         f(*a)
@@ -90,54 +95,55 @@ def split_step(sim, st) -> dict:
         return (time.perf_counter() - t0) / k
 
     res = {}
-    res["rebuild"] = tm(build_pairs, st.position, sim.radius, L.lx, L.ly, L.lz, delta, sim.reach + sim.skin, k=3)
-    res["geometry"] = tm(O.prepare_step, st.position, sim.radius, sim.species, sim.coef, st.pair_i, st.pair_j, st.xi,
-                         st.frictional, L.lx, L.ly, L.lz, delta, dt, sim.prm, geo, mode, ft)
-    res["rhs"] = tm(O.right_hand_side, st.position, sim.radius, st.pair_i, st.pair_j, geo, ft, sim.prm, L.ly, rate,
-                    sim.y0, sim.stokes_diag, b)
-    res["preconditioner"] = tm(O.block_preconditioner, geo, st.pair_i, st.pair_j, sim.stokes_diag, inv)
+    rtol = sim.cfg["integrator"]["cg_tolerance"]
+    res["rebuild"] = tm(build_pairs, st.position, s.radius, L.lx, L.ly, L.lz, delta, s.reach + s.skin, k=3)
+    res["geometry"] = tm(A.prepare_step, st.position, s.radius, s.species, s.coef, st.pair_i, st.pair_j, st.xi,
+                         st.frictional, L.lx, L.ly, L.lz, delta, dt, s.prm, geo, mode, ft, ns, False, False)
+    res["rhs"] = tm(A.right_hand_side, st.position, s.radius, st.pair_i, st.pair_j, geo, ft, s.prm, L.ly, rate,
+                    s.y0, s.stokes_diag, b, ns, False)
+    res["preconditioner"] = tm(O.block_preconditioner, geo, st.pair_i, st.pair_j, s.stokes_diag, inv)
     act = O.active_pairs(geo, st.pair_i, st.pair_j)
-    res["matvec"] = tm(O.resistance_matvec, U, geo, act, sim.stokes_diag, out)
-    O.pcg(np.zeros_like(U), b, geo, act, sim.stokes_diag, inv, sim.adapt[O.A_RTOL], 3)  # load the kernel
+    res["matvec"] = tm(O.resistance_matvec, U, geo, act, s.stokes_diag, out)
+    O.pcg(np.zeros_like(U), b, geo, act, s.stokes_diag, inv, rtol, 3)  # load the kernel
     Uc = np.zeros_like(U)  # cold start: enough iterations to time one
     t0 = time.perf_counter()
-    it, _ = O.pcg(Uc, b, geo, act, sim.stokes_diag, inv, sim.adapt[O.A_RTOL], 100000)
+    it, _ = O.pcg(Uc, b, geo, act, s.stokes_diag, inv, rtol, 100000)
     res["cg_iteration"] = (time.perf_counter() - t0) / max(it, 1)
     return res
 
 
 def run_case(kind: str, n: int, warm: float, measure: float) -> dict:
-    from rheodem.integrators.inertial import N_SAMPLE_COLS
     from rheodem.simulation import Simulation
 
     cfg = case_config(kind, n)
     sim = Simulation(cfg, "/tmp/rheodem-bench-unused", quiet=True)
-    st, _ = sim.initial_state()
-    samples = np.zeros((100_000, N_SAMPLE_COLS))
-    unit = sim.times.unit_time  # time of a unit strain (SS) or a cycle (OS)
-    _advance_time(sim, st, warm * unit, samples)
-    d0 = sim.diagnostics.copy()
+    st = sim.initial_state()
+    unit = sim.schedule.unit_time  # time of a unit strain (SS) or a cycle (OS)
+    _advance_time(sim, st, warm * unit)
+    w0 = sim.integrator.work()
     steps0 = st.step
     t0 = time.perf_counter()
-    _advance_time(sim, st, measure * unit, samples)
+    _advance_time(sim, st, measure * unit)
     wall = time.perf_counter() - t0
-    d = sim.diagnostics - d0
+    w1 = sim.integrator.work()
+    d = {k: w1[k] - w0[k] for k in w1}
     steps = st.step - steps0
     split = split_step(sim, st)
-    solves_per_step = d[1] / max(d[0], 1)
-    iters = d[2] / max(d[1], 1)
+    solves_per_step = d["solves"] / max(d["steps"], 1)
+    iters = d["cg_iterations"] / max(d["solves"], 1)
     per_step = wall / steps
     est = {
-        "neighbours": split["rebuild"] * d[4] / max(steps, 1),
+        "neighbours": split["rebuild"] * d["list_builds"] / max(steps, 1),
         "assembly": split["geometry"] + solves_per_step * (split["rhs"] + split["preconditioner"]),
         "solve": solves_per_step * iters * split["cg_iteration"],
     }
     est["rest"] = max(per_step - sum(est.values()), 0.0)
     return {
-        "case": kind, "N": n, "phi": round(sim.phi, 4), "steps": steps, "wall_s": wall,
+        "case": kind, "N": n, "phi": round(sim.system.phi, 4), "steps": steps, "wall_s": wall,
         "s_per_step": per_step, "steps_per_unit": steps / measure, "s_per_unit": wall / measure,
         "unit": "cycle" if sim.flow.is_oscillatory else "unit strain",
-        "cg_iterations_per_solve": iters, "solves_per_step": solves_per_step, "rebuilds": int(d[4]),
+        "scheme": sim.cfg["integrator"]["scheme"],
+        "cg_iterations_per_solve": iters, "solves_per_step": solves_per_step, "rebuilds": int(d["list_builds"]),
         "split_s_per_step": est, "component_s": split,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
@@ -145,34 +151,32 @@ def run_case(kind: str, n: int, warm: float, measure: float) -> dict:
 
 def inertial_per_step(kind: str, n: int = 500, steps: int = 4000) -> tuple[float, float]:
     """Inertial time per step on the same case (dt = 2e-4) and its steps per unit."""
-    from rheodem.integrators.inertial import N_SAMPLE_COLS
     from rheodem.simulation import Simulation
 
     cfg = case_config(kind, n)
     cfg["integrator"]["type"] = "inertial"
     sim = Simulation(cfg, "/tmp/rheodem-bench-unused", quiet=True)
-    st, _ = sim.initial_state()
-    samples = np.zeros((steps, N_SAMPLE_COLS))
-    sim.advance(st, 200, samples)
+    st = sim.initial_state()
+    sim.integrator.advance(st, np.inf, 200)
     t0 = time.perf_counter()
-    sim.advance(st, steps, samples)
-    return (time.perf_counter() - t0) / steps, sim.schedule.steps_per_unit
+    sim.integrator.advance(st, np.inf, steps)
+    return (time.perf_counter() - t0) / steps, sim.schedule.unit_time / sim.integrator.dt
 
 
 def solver_comparison(n: int, direct: bool) -> dict:
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    from rheodem.integrators import overdamped as O
-    from rheodem.integrators.inertial import N_SAMPLE_COLS
+    from rheodem.integrators.overdamped import assembly as A, solver as O
     from rheodem.simulation import Simulation
 
     cfg = case_config("ss", n)
     sim = Simulation(cfg, "/tmp/rheodem-bench-unused", quiet=True)
-    st, _ = sim.initial_state()
-    samples = np.zeros((10_000, N_SAMPLE_COLS))
-    _advance_time(sim, st, 0.02 * sim.times.unit_time, samples)  # a sheared state with contacts
-    L = sim.box
+    st = sim.initial_state()
+    _advance_time(sim, st, 0.02 * sim.schedule.unit_time)  # a sheared state with contacts
+    s = sim.system
+    L = s.box
+    ns = np.zeros(0, np.int8)
     P, nn = len(st.pair_i), st.n
     geo = np.zeros((P, O.N_GEO))
     mode = np.zeros(P, np.int8)
@@ -181,27 +185,27 @@ def solver_comparison(n: int, direct: bool) -> dict:
     b = np.zeros((nn, 6))
     delta = L.offset(sim.flow.strain(st.time))
     rate = sim.flow.rate(st.time)
-    O.prepare_step(st.position, sim.radius, sim.species, sim.coef, st.pair_i, st.pair_j, st.xi, st.frictional,
-                   L.lx, L.ly, L.lz, delta, st.dt_next, sim.prm, geo, mode, ft)
-    O.right_hand_side(st.position, sim.radius, st.pair_i, st.pair_j, geo, ft, sim.prm, L.ly, rate, sim.y0,
-                      sim.stokes_diag, b)
+    A.prepare_step(st.position, s.radius, s.species, s.coef, st.pair_i, st.pair_j, st.xi, st.frictional,
+                   L.lx, L.ly, L.lz, delta, sim.integrator.dt_cur, s.prm, geo, mode, ft, ns, False, False)
+    A.right_hand_side(st.position, s.radius, st.pair_i, st.pair_j, geo, ft, s.prm, L.ly, rate, s.y0,
+                      s.stokes_diag, b, ns, False)
     act = O.active_pairs(geo, st.pair_i, st.pair_j)
     t0 = time.perf_counter()
-    O.block_preconditioner(geo, st.pair_i, st.pair_j, sim.stokes_diag, inv)
+    O.block_preconditioner(geo, st.pair_i, st.pair_j, s.stokes_diag, inv)
     t_prec = time.perf_counter() - t0
-    rtol = sim.adapt[O.A_RTOL]
+    rtol = sim.cfg["integrator"]["cg_tolerance"]
     U_prev = np.ascontiguousarray(np.concatenate([st.velocity, st.omega], axis=1))
     out = {"N": n, "unknowns": 6 * n, "active_pairs": int(len(act)), "rtol": rtol}
     U = U_prev.copy()
     t0 = time.perf_counter()
-    it, res = O.pcg(U, b, geo, act, sim.stokes_diag, inv, rtol, 100000)
+    it, res = O.pcg(U, b, geo, act, s.stokes_diag, inv, rtol, 100000)
     out.update(cg_warm_s=time.perf_counter() - t0 + t_prec, cg_warm_iterations=it)
     U0 = np.zeros_like(U)
     t0 = time.perf_counter()
-    it0, _ = O.pcg(U0, b, geo, act, sim.stokes_diag, inv, rtol, 100000)
+    it0, _ = O.pcg(U0, b, geo, act, s.stokes_diag, inv, rtol, 100000)
     out.update(cg_cold_s=time.perf_counter() - t0 + t_prec, cg_cold_iterations=it0)
     t0 = time.perf_counter()
-    r, c, v = O.assemble_matrix(geo, act, sim.stokes_diag)
+    r, c, v = O.assemble_matrix(geo, act, s.stokes_diag)
     R = sp.csc_matrix((v, (r, c)), shape=(6 * n, 6 * n))
     out["assemble_s"] = time.perf_counter() - t0
     if direct:

@@ -61,9 +61,9 @@ def run_one(phi: float, strain: float, discard: float, out: Path, random: bool, 
     fixed = SteadyShearRheology(discard_strain=discard).compute(stress)
     ref = mari_fit(phi)
     return {
-        "phi": sim.phi, "N": 500, "case": "SS frictionless, gamma_dot = 0.01, dt = 2e-4",
-        "strain": strain, "discard_strain": discard, "steps": sim.schedule.total_steps,
-        "wall_s": wall, "s_per_step": wall / sim.schedule.total_steps,
+        "phi": sim.system.phi, "N": 500, "case": "SS frictionless, gamma_dot = 0.01, dt = 2e-4",
+        "strain": strain, "discard_strain": discard, "steps": sim.integrator.total_steps,
+        "wall_s": wall, "s_per_step": wall / sim.integrator.total_steps,
         "s_per_unit_strain": wall / strain,
         "eta_r": fixed.eta_r.mean, "eta_r_err": fixed.eta_r.err,
         "eta_r_auto_transient": auto.eta_r.mean, "eta_r_auto_err": auto.eta_r.err,

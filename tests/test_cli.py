@@ -1,4 +1,5 @@
-"""The command line: validation errors, info, refusing to overwrite, kill -9 then --resume."""
+"""The command line: validation errors, info, refusing to overwrite, kill -9 then --resume
+(signals, the lock and damaged files: test_signals.py, test_resume_damage.py)."""
 
 import os
 import signal
@@ -47,11 +48,14 @@ def test_run_info_and_no_overwrite(tmp_path):
     cfg = tmp_path / "case.toml"
     cfg.write_text(CASE.format(strain=0.002))
     out = tmp_path / "run"
-    r = rheodem("run", str(cfg), "--out", str(out), "--quiet")
+    r = rheodem("run", str(cfg), "--out", str(out))
     assert r.returncode == 0, r.stderr
-    assert "eta_r" in r.stdout
+    assert "eta_r" in r.stdout  # the summary at the end
+    assert "strain 0.002/0.002 (100.0%)" in r.stderr  # the progress display
+    assert not (out / "run.lock").exists()
     info = rheodem("info", str(out))
     assert info.returncode == 0 and "finished" in info.stdout and "100.0%" in info.stdout
+    assert "state      finished" in info.stdout
     again = rheodem("run", str(cfg), "--out", str(out), "--quiet")
     assert again.returncode == 2 and "--resume" in again.stderr
     assert rheodem("info", str(tmp_path / "nothing")).returncode == 1

@@ -9,7 +9,8 @@ import pytest
 from rheodem.forces.lubrication import coefficient_table
 from rheodem.forces.pairs import N_STATS, pair_forces
 from rheodem.forces.stokes import stokes_drag
-from rheodem.simulation import Simulation, pair_parameters
+from rheodem.simulation import Simulation
+from rheodem.system import pair_parameters
 from engine_helpers import lubrication_approach_time, small_config
 
 
@@ -29,12 +30,12 @@ def test_isolated_spheres_move_affinely_and_spin_at_minus_half_rate(tmp_path):
     rate = 0.5
     assert np.allclose(st.omega[:, 2], -rate / 2, rtol=1e-9)
     assert np.allclose(st.omega[:, :2], 0.0, atol=1e-12)
-    affine = rate * (st.position[:, 1] - sim.y0)
+    affine = rate * (st.position[:, 1] - sim.system.y0)
     assert np.allclose(st.velocity[:, 0], affine, rtol=1e-9, atol=1e-9)
     assert np.allclose(st.velocity[:, 1:], 0.0, atol=1e-12)
     # some spheres crossed the Lees–Edwards boundary (unwrapped y differs by a box)
-    crossed = np.abs(st.unwrapped[:, 1] - st.position[:, 1]) > 0.5 * sim.box.ly
-    assert crossed.any() or np.abs(st.unwrapped[:, 0] - st.position[:, 0]).max() > sim.box.lx
+    crossed = np.abs(st.unwrapped[:, 1] - st.position[:, 1]) > 0.5 * sim.system.box.ly
+    assert crossed.any() or np.abs(st.unwrapped[:, 0] - st.position[:, 0]).max() > sim.system.box.lx
 
 
 def test_dilute_suspension_einstein_viscosity(tmp_path):
@@ -188,5 +189,8 @@ def test_trajectory_and_checkpoint_carry_the_run_metadata(tmp_path):
     assert meta["config"] == json.loads(json.dumps(cfg))
     assert meta["seed"] == cfg["system"]["seed"] and "stokes_number" in meta["groups"]
     assert meta["rheodem_version"]
-    with np.load(tmp_path / "r" / "checkpoint.npz") as d:
-        assert json.loads(str(d["meta_run_json"]))["seed"] == cfg["system"]["seed"]
+    from rheodem.checkpoint import CheckpointStore
+
+    ck = CheckpointStore(tmp_path / "r").load()
+    assert json.loads(ck.meta["header"])["seed"] == cfg["system"]["seed"]
+    assert ck.config_json is not None and json.loads(ck.config_json) == json.loads(json.dumps(cfg))

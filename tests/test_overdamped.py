@@ -8,12 +8,16 @@ import pytest
 
 from rheodem.forces.lubrication import coefficient_table
 from rheodem.forces.pairs import N_STATS, pair_forces
-from rheodem.integrators.overdamped import (G_ACTIVE, MODE_STICK, N_GEO, active_pairs, block_preconditioner, pcg,
-                                            prepare_step, resistance_matvec, right_hand_side)
+from rheodem.integrators.overdamped.assembly import MODE_STICK, prepare_step, right_hand_side
+from rheodem.integrators.overdamped.solver import (G_ACTIVE, N_GEO, active_pairs, block_preconditioner, pcg,
+                                                   resistance_matvec)
 from rheodem.neighbors import build_pairs
 from rheodem.packing import random_packing
-from rheodem.simulation import Simulation, pair_parameters
+from rheodem.simulation import Simulation
+from rheodem.system import pair_parameters
 from engine_helpers import lubrication_approach_time, small_config
+
+NO_STATUS = np.zeros(0, np.int8)  # the kernels' "pairs interact within their cutoffs" mode
 
 
 def _system(n=40, phi=0.45, seed=2, squeeze=0.03, friction=0.5):
@@ -35,7 +39,7 @@ def _system(n=40, phi=0.45, seed=2, squeeze=0.03, friction=0.5):
     ft = np.zeros((len(pi), 3))
     delta = pk.box.offset(0.3)
     prepare_step(pos, radius, species.astype(np.int64), coef, pi, pj, xi, fric, L, L, L, delta, 1e-2, prm,
-                 geo, mode, ft)
+                 geo, mode, ft, NO_STATUS, False, False)
     sd = np.empty((n, 6))
     sd[:, :3] = (6 * np.pi * radius)[:, None]
     sd[:, 3:] = (8 * np.pi * radius**3)[:, None]
@@ -96,7 +100,7 @@ def test_solve_satisfies_force_balance():
     n = len(s["pos"])
     b = np.zeros((n, 6))
     right_hand_side(s["pos"], s["radius"], s["pi"], s["pj"], s["geo"], s["ft"], s["prm"], s["L"], 0.01,
-                    0.5 * s["L"], s["sd"], b)
+                    0.5 * s["L"], s["sd"], b, NO_STATUS, False)
     inv = np.zeros((n, 6, 6))
     block_preconditioner(s["geo"], s["pi"], s["pj"], s["sd"], inv)
     U = np.zeros((n, 6))
@@ -133,7 +137,7 @@ def test_pair_under_constant_force_follows_the_lubrication_law():
     t, checks = 0.0, {0.1: None, 0.05: None, 0.02: None}
     while True:
         prepare_step(pos, radius, np.zeros(2, np.int64), coef, pi, pj, np.zeros((1, 3)), np.zeros(1, np.int8),
-                     L, L, L, 0.0, dt, prm, geo, mode, ft)
+                     L, L, L, 0.0, dt, prm, geo, mode, ft, NO_STATUS, False, False)
         block_preconditioner(geo, pi, pj, sd, inv)
         pcg(U, b, geo, active_pairs(geo, pi, pj), sd, inv, 1e-12, 100)
         pos[:, 2] += U[:, 2] * dt
@@ -164,9 +168,9 @@ def test_isolated_spheres_affine_and_spinning(tmp_path):
     sim = Simulation(cfg, tmp_path / "r", quiet=True)
     st = sim.run()
     assert np.allclose(st.omega[:, 2], -0.25, rtol=1e-7)
-    assert np.allclose(st.velocity[:, 0], 0.5 * (st.position[:, 1] - sim.y0), rtol=1e-7, atol=1e-7)
+    assert np.allclose(st.velocity[:, 0], 0.5 * (st.position[:, 1] - sim.system.y0), rtol=1e-7, atol=1e-7)
     d = np.genfromtxt(tmp_path / "r" / "stress.csv", delimiter=",", names=True)
-    assert np.allclose(d["sxy"] / d["rate"], 1 + 2.5 * sim.phi, rtol=1e-6)
+    assert np.allclose(d["sxy"] / d["rate"], 1 + 2.5 * sim.system.phi, rtol=1e-6)
 
 
 def test_overdamped_restart_equals_uninterrupted(tmp_path):
@@ -232,7 +236,7 @@ def test_inertial_converges_to_overdamped_as_stokes_number_vanishes(tmp_path):
 
 
 def test_assembled_matrix_equals_matrix_free_operator():
-    from rheodem.integrators.overdamped import assemble_matrix
+    from rheodem.integrators.overdamped.solver import assemble_matrix
     import scipy.sparse as sp
     s = _system()
     n = len(s["pos"])

@@ -9,7 +9,7 @@ from rheodem.forces.lubrication import coefficient_table
 from rheodem.forces.pairs import N_STATS, P_REACH, pair_forces
 from rheodem.neighbors import build_pairs
 from rheodem.packing import random_packing
-from rheodem.simulation import pair_parameters
+from rheodem.system import pair_parameters
 from engine_helpers import small_config
 
 

@@ -43,6 +43,31 @@ def minimum_image(dx, dy, dz, lx, ly, lz, delta):
     return dx, dy, dz, k
 
 
+@nb.njit(cache=True, inline="always")
+def _wrap_one(pos, i, lx, ly, lz, delta):
+    """Wrap particle i into the box; returns the number of boxes k it moved DOWN in y
+    (it re-entered at ``y - k Ly`` with ``x - k delta``)."""
+    k = 0.0
+    y = pos[i, 1]
+    if y >= ly or y < 0.0:
+        k = np.floor(y / ly)
+        pos[i, 1] = y - k * ly
+        pos[i, 0] -= k * delta
+        if pos[i, 1] >= ly:  # guard against rounding to exactly Ly
+            pos[i, 1] -= ly
+    x = pos[i, 0]
+    if x >= lx or x < 0.0:
+        pos[i, 0] = x - lx * np.floor(x / lx)
+        if pos[i, 0] >= lx:
+            pos[i, 0] -= lx
+    z = pos[i, 2]
+    if z >= lz or z < 0.0:
+        pos[i, 2] = z - lz * np.floor(z / lz)
+        if pos[i, 2] >= lz:
+            pos[i, 2] -= lz
+    return k
+
+
 @nb.njit(cache=True)
 def wrap_positions(pos, vel, lx, ly, lz, delta, jump_velocity):
     """Wrap positions into the box in place, giving crossing particles the LE jump.
@@ -53,25 +78,22 @@ def wrap_positions(pos, vel, lx, ly, lz, delta, jump_velocity):
     """
     crossed = 0
     for i in range(pos.shape[0]):
-        y = pos[i, 1]
-        if y >= ly or y < 0.0:
-            k = np.floor(y / ly)
-            pos[i, 1] = y - k * ly
-            pos[i, 0] -= k * delta
+        k = _wrap_one(pos, i, lx, ly, lz, delta)
+        if k != 0.0:
             vel[i, 0] -= k * jump_velocity
             crossed += 1
-            if pos[i, 1] >= ly:  # guard against rounding to exactly Ly
-                pos[i, 1] -= ly
-        x = pos[i, 0]
-        if x >= lx or x < 0.0:
-            pos[i, 0] = x - lx * np.floor(x / lx)
-            if pos[i, 0] >= lx:
-                pos[i, 0] -= lx
-        z = pos[i, 2]
-        if z >= lz or z < 0.0:
-            pos[i, 2] = z - lz * np.floor(z / lz)
-            if pos[i, 2] >= lz:
-                pos[i, 2] -= lz
+    return crossed
+
+
+@nb.njit(cache=True)
+def wrap_positions_shifts(pos, lx, ly, lz, delta, shift):
+    """Wrap positions in place; ``shift[i]`` receives the boxes k particle i moved down in y
+    (its velocities then need ``u_x -= k gamma_dot Ly``). Returns the number that crossed."""
+    crossed = 0
+    for i in range(pos.shape[0]):
+        shift[i] = _wrap_one(pos, i, lx, ly, lz, delta)
+        if shift[i] != 0.0:
+            crossed += 1
     return crossed
 
 

@@ -72,9 +72,13 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "seed": Field("int", 1, "random seed of the initial packing", 0, 2**63 - 1),
         "configuration": Field("str", None, "optional initial configuration file (LF_DEM/HLGD text format); "
                                             "N, phi, radii and box then come from the file"),
-        "configuration_axes": Field("str", "yzx", "which file axes become rheodem's (x, y, z): \"yzx\" maps "
-                                                  "the authors' flow y / gradient z to flow x / gradient y",
-                                    choices=("xyz", "xzy", "yxz", "yzx", "zxy", "zyx")),
+        "configuration_axes": Field("str", None, "axis convention of the configuration file: \"hlgd\" (flow y, "
+                                                 "gradient z: the authors' seed files), \"lfdem\" (flow x, "
+                                                 "gradient z), "
+                                                 "\"rheodem\" (flow x, gradient y) or a permutation such as \"yzx\" "
+                                                 "(new x = file y, ...); not given: \"hlgd\", and run.json and "
+                                                 "`rheodem info` say so",
+                                    choices=("hlgd", "lfdem", "rheodem", "xyz", "xzy", "yxz", "yzx", "zxy", "zyx")),
     },
     "flow": {
         "type": Field("str", "steady", "flow protocol", choices=("steady", "oscillatory")),
@@ -88,6 +92,12 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "zero_velocity_plane": Field("str", "center", "height where the undisturbed flow vanishes "
                                                       "(\"center\" as the authors, or \"bottom\")",
                                      choices=("center", "bottom")),
+        "until_steady": Field("bool", False, "stop when the plateau drift test of `rheodem analyze` passes "
+                                             "over the trailing [analysis] window (needs max_cycles / max_strain)"),
+        "max_cycles": Field("float", None, "oscillatory with until_steady: most cycles to run", 0.0, 1e9,
+                            lo_open=True),
+        "max_strain": Field("float", None, "steady with until_steady: largest strain to run", 0.0, None,
+                            lo_open=True),
     },
     "lubrication": {
         "inner_cutoff": Field("float", 0.001, "inner gap cutoff h_in [a_min]", 0.0, 0.1, lo_open=True),
@@ -121,19 +131,28 @@ SCHEMA: dict[str, dict[str, Field]] = {
                     0.0, 1.0, lo_open=True),
         "density": Field("float", 1.0, "particle density rho [mu_f time / a^2] (inertial)", 0.0, None, lo_open=True),
         "adaptive": Field("bool", True, "overdamped: adapt the step to the motion (false: fixed dt)"),
-        "scheme": Field("str", "auto", "overdamped position update: \"heun\" (predictor-corrector, two solves, "
-                                       "second order), \"euler\" (one solve, first order) or \"auto\" (heun in "
-                                       "oscillatory shear, where first-order errors accumulate as spurious "
-                                       "irreversibility; euler in steady shear)",
-                        choices=("auto", "heun", "euler")),
+        "scheme": Field("str", "auto", "overdamped position update: \"heun_events\" (Heun with the pair "
+                                       "interactions held over each step, the cutoff crossings inside the step "
+                                       "located and corrected, and local error control), \"heun\" (predictor-"
+                                       "corrector with displacement-bounded steps, two solves, second order), "
+                                       "\"euler\" (one solve, first order) or \"auto\" (heun_events in oscillatory "
+                                       "shear, euler in steady shear)",
+                        choices=("auto", "heun_events", "heun", "euler")),
+        "error_tolerance": Field("float", 1.0e-4, "heun_events: largest local error of a step, on the "
+                                                  "non-affine displacement [a_min]", 0.0, 1.0, lo_open=True),
+        "gap_tolerance": Field("float", 1.0e-2, "heun_events: largest local error of a lubricated gap, relative "
+                                                "to max(h, h_in)", 0.0, 1.0, lo_open=True),
         "max_displacement": Field("float", 1.0e-3, "overdamped: largest non-affine or sliding displacement "
                                                    "per step [a_min]", 0.0, 1.0, lo_open=True),
         "gap_fraction": Field("float", 0.2, "overdamped: largest fraction of a closing gap (at least h_in) "
                                             "crossed in one step", 0.0, 1.0, lo_open=True),
-        "max_strain_step": Field("float", 5.0e-3, "overdamped: largest strain increment per step",
-                                 0.0, 1.0, lo_open=True),
-        "cg_tolerance": Field("float", 1.0e-6, "overdamped: relative residual |b - R U| / |b| of the conjugate-gradient "
-                                               "solve (1e-6 changes stresses by ~4e-7 relative to 1e-10)",
+        "max_strain_step": Field("float", None, "overdamped: largest strain increment per step (default "
+                                                "5e-3; heun_events 2.5e-3, which bounds the error of the "
+                                                "crossing corrections)", 0.0, 1.0, lo_open=True),
+        "cg_tolerance": Field("float", None, "overdamped: relative residual |b - R U| / |b| of the conjugate-gradient "
+                                             "solves (default 1e-6 for heun / euler, which changes stresses by ~4e-7 "
+                                             "relative to 1e-10; 1e-4 for heun_events, whose warm starts and error "
+                                             "control make the step error, not the solve, the limit)",
                               0.0, 1e-2, lo_open=True),
         "cg_max_iterations": Field("int", 5000, "overdamped: iteration cap of the solve", 10, 10_000_000),
         "initial_velocities": Field("str", "affine", "inertial start: \"affine\" (u = U_inf, w = 0, as the "
@@ -156,6 +175,11 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                             "start (oscillatory)", 0, 100_000),
         "checkpoint_interval": Field("float", 60.0, "wall-clock seconds between checkpoints", 0.0, None,
                                      lo_open=True),
+    },
+    "analysis": {
+        "window": Field("int", 10, "trailing cycles (oscillatory) or units of strain (steady) of the plateau "
+                                   "and its drift test (rheodem analyze, until_steady; below 5 the test means "
+                                   "little)", 5, 1_000_000),
     },
     "groups": {
         "sr_prefactor": Field("float", 1.0e-3, "c in b = 6 pi mu a^2 c of the relative shear rates",
@@ -273,20 +297,62 @@ def _cross_checks(cfg: dict[str, Any], raw: dict[str, Any], base_dir: Path | Non
     flow = cfg["flow"]
     given_flow = raw.get("flow", {})
     if flow["type"] == "steady":
-        for key in ("strain_amplitude", "angular_frequency", "cycles"):
+        for key in ("strain_amplitude", "angular_frequency", "cycles", "max_cycles"):
             if key in given_flow:
                 raise ConfigError(f'[flow] {key}: only for type = "oscillatory" (this flow is "steady")')
         flow["strain_amplitude"] = flow["angular_frequency"] = flow["cycles"] = None
+        length, cap = "strain", "max_strain"
     else:
-        for key in ("shear_rate", "strain"):
+        for key in ("shear_rate", "strain", "max_strain"):
             if key in given_flow:
                 raise ConfigError(f'[flow] {key}: only for type = "steady" (this flow is "oscillatory"; '
                                   "give strain_amplitude, angular_frequency, cycles)")
         flow["shear_rate"] = flow["strain"] = None
+        length, cap = "cycles", "max_cycles"
+    _check_until_steady(cfg, given_flow, length, cap)
+    _resolve_scheme(cfg)
     if "repulsion" in cfg:
         rep = cfg["repulsion"]
         if (rep["force"] is None) == (rep["sr"] is None):
             raise ConfigError("[repulsion]: give exactly one of 'force' (F_r > 0) or 'sr' (Sr_repl > 0)")
+
+
+def _check_until_steady(cfg: dict[str, Any], given_flow: dict[str, Any], length: str, cap: str) -> None:
+    """until_steady needs a cap (max_cycles / max_strain) at least as long as the analysis window;
+    then the cap is the run length and the fixed length key is not used."""
+    flow = cfg["flow"]
+    window = cfg["analysis"]["window"]
+    unit = "cycles" if length == "cycles" else "units of strain"
+    if not flow["until_steady"]:
+        if cap in given_flow:
+            raise ConfigError(f"[flow] {cap}: only with until_steady = true (the run length is [flow] {length})")
+        return
+    if flow[cap] is None:
+        raise ConfigError(f"[flow] {cap}: required with until_steady = true (the longest run, in {unit}; "
+                          f"a float in (0, inf])")
+    if length in given_flow:
+        raise ConfigError(f"[flow] {length}: not used with until_steady = true (the run ends when steady or "
+                          f"at [flow] {cap})")
+    if flow[cap] < window:
+        raise ConfigError(f"[flow] {cap}: must be at least the analysis window ([analysis] window = {window} "
+                          f"{unit}), got {flow[cap]:g}")
+    flow[length] = flow[cap]
+
+
+#: Per-scheme defaults of [integrator] max_strain_step and cg_tolerance.
+DEFAULT_MAX_STRAIN_STEP = {"heun_events": 2.5e-3, "heun": 5.0e-3, "euler": 5.0e-3}
+DEFAULT_CG_TOLERANCE = {"heun_events": 1.0e-4, "heun": 1.0e-6, "euler": 1.0e-6}
+
+
+def _resolve_scheme(cfg: dict[str, Any]) -> None:
+    """Resolve ``scheme = "auto"`` and the scheme's default strain step (recorded as used)."""
+    integ = cfg["integrator"]
+    if integ["scheme"] == "auto":
+        integ["scheme"] = "heun_events" if cfg["flow"]["type"] == "oscillatory" else "euler"
+    if integ["max_strain_step"] is None:
+        integ["max_strain_step"] = DEFAULT_MAX_STRAIN_STEP[integ["scheme"]]
+    if integ["cg_tolerance"] is None:
+        integ["cg_tolerance"] = DEFAULT_CG_TOLERANCE[integ["scheme"]]
 
 
 def read_toml(path: str | Path, what: str = "configuration file") -> dict[str, Any]:
@@ -305,25 +371,6 @@ def load_config(path: str | Path) -> dict[str, Any]:
     """Read and validate a TOML configuration file (relative paths resolve next to it)."""
     raw = read_toml(path)
     return resolve_config(raw, base_dir=Path(path).resolve().parent)
-
-
-def reference_rate(cfg: dict[str, Any]) -> float:
-    """The rate that sets the force scales: gamma_dot (steady) or gamma0 * omega (oscillatory)."""
-    flow = cfg["flow"]
-    if flow["type"] == "steady":
-        return float(flow["shear_rate"])
-    return float(flow["strain_amplitude"] * flow["angular_frequency"])
-
-
-def repulsion_force(cfg: dict[str, Any]) -> float:
-    """F_r [force]: given, or from Sr_repl = b gamma_dot_ref / F_r, b = 6 pi mu a^2 c (0 if off)."""
-    rep = cfg.get("repulsion")
-    if rep is None:
-        return 0.0
-    if rep["force"] is not None:
-        return float(rep["force"])
-    b = 6.0 * math.pi * cfg["groups"]["sr_prefactor"]
-    return b * reference_rate(cfg) / rep["sr"]
 
 
 def with_overrides(cfg: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:

@@ -15,16 +15,22 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from rheodem.config import reference_rate, repulsion_force
+from rheodem.flow import reference_rate
+from rheodem.forces.repulsion import repulsion_force_scale
 
 #: Above these the run leaves the overdamped / hard-sphere regime.
 ST_LIMIT = 1e-2
 STIFFNESS_LIMIT = 1e-4
 
 
+def repulsion_force(cfg: dict[str, Any]) -> float:
+    """F_r [force] of a resolved configuration (0 without repulsion)."""
+    return repulsion_force_scale(cfg.get("repulsion"), cfg["groups"]["sr_prefactor"], reference_rate(cfg["flow"]))
+
+
 def derived_groups(cfg: dict[str, Any]) -> dict[str, Any]:
     """Dimensionless groups of a resolved configuration (a = 1, mu = 1)."""
-    rate = reference_rate(cfg)
+    rate = reference_rate(cfg["flow"])
     rho = cfg["integrator"]["density"]
     kn = cfg["contact"]["kn"]
     f_cl = cfg["contact"]["critical_load"]

@@ -163,6 +163,27 @@ def list_is_stale(max_nonaffine, strain_travel, rc_max, skin):
     return 2.0 * max_nonaffine + strain_travel * (rc_max + 4.0 * max_nonaffine) >= skin
 
 
+@nb.njit(cache=True)
+def transfer_history(old_i, old_j, old_xi, old_fric, new_i, new_j):
+    """Carry each pair's contact history into a new sorted list (merge join)."""
+    p_new = new_i.shape[0]
+    xi = np.zeros((p_new, 3))
+    fric = np.zeros(p_new, np.int8)
+    a = 0
+    n_old = old_i.shape[0]
+    for b in range(p_new):
+        ib = new_i[b]
+        jb = new_j[b]
+        while a < n_old and (old_i[a] < ib or (old_i[a] == ib and old_j[a] < jb)):
+            a += 1
+        if a < n_old and old_i[a] == ib and old_j[a] == jb:
+            fric[b] = old_fric[a]
+            xi[b, 0] = old_xi[a, 0]
+            xi[b, 1] = old_xi[a, 1]
+            xi[b, 2] = old_xi[a, 2]
+    return xi, fric
+
+
 def find_pairs(pos: np.ndarray, radii: np.ndarray, box: Box, strain: float, gap_cutoff: float):
     """Pairs with surface gap ``h < gap_cutoff`` in a Lees–Edwards box.
 

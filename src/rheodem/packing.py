@@ -208,19 +208,49 @@ def random_packing(n: int, volume_fraction: float, size_ratio: float = 1.0,
     raise RuntimeError(f"random_packing: overlaps remain after {max_sweeps} sweeps at phi = {volume_fraction}")
 
 
-def read_configuration(path: str | Path, axes: str = "yzx") -> Packing:
+#: Named axis conventions of configuration files -> the file axes that become rheodem's
+#: (x = flow, y = gradient, z = vorticity).
+AXIS_CONVENTIONS = {
+    "hlgd": "yzx",     # Ge & Brandt's HLGD code (the paper's seed files): flow y, gradient z, vorticity x
+    "lfdem": "xzy",    # LF_DEM: flow x, gradient z, vorticity y
+    "rheodem": "xyz",  # rheodem's own: flow x, gradient y, vorticity z
+}
+AXIS_PERMUTATIONS = ("xyz", "xzy", "yxz", "yzx", "zxy", "zyx")
+
+
+def axis_permutation(axes: str) -> str:
+    """The permutation of a named convention (``"hlgd"``, ``"lfdem"``, ``"rheodem"``) or of an
+    explicit permutation such as ``"yzx"`` (new x = file y, new y = file z, new z = file x)."""
+    if axes in AXIS_CONVENTIONS:
+        return AXIS_CONVENTIONS[axes]
+    if axes in AXIS_PERMUTATIONS:
+        return axes
+    raise ValueError(f"configuration axes: {axes!r} is neither a convention ({', '.join(AXIS_CONVENTIONS)}) "
+                     f"nor a permutation of xyz")
+
+
+def describe_axes(axes: str) -> str:
+    """One line saying which file axis became flow, gradient and vorticity."""
+    perm = axis_permutation(axes)
+    name = next((k for k, v in AXIS_CONVENTIONS.items() if v == perm), None)
+    head = f'"{axes}"' + (f" (= {perm})" if axes != perm else "") + (f", the {name} convention" if name and name != axes else "")
+    return f"{head}: file {perm[0]} -> flow x, file {perm[1]} -> gradient y, file {perm[2]} -> vorticity z"
+
+
+def read_configuration(path: str | Path, axes: str = "hlgd") -> Packing:
     """Read an LF_DEM/HLGD text configuration.
 
     Args:
         path: the file.
-        axes: which file axes become rheodem's (x, y, z); ``"yzx"`` (default) takes
-            new x = old y, new y = old z, new z = old x, mapping the authors' flow y /
-            gradient z onto rheodem's flow x / gradient y.
+        axes: the file's axis convention: ``"hlgd"`` (default: the authors' flow y /
+            gradient z, as the paper's seed files), ``"lfdem"`` (flow x / gradient z),
+            ``"rheodem"`` (no change), or an explicit permutation such as ``"yzx"``
+            (new x = file y, new y = file z, new z = file x).
 
     Lengths are rescaled so that the smallest radius is 1 (the length unit).
     """
     path = Path(path)
-    perm = ["xyz".index(c) for c in axes]
+    perm = ["xyz".index(c) for c in axis_permutation(axes)]
     with path.open() as fh:
         first = fh.readline()
         second = fh.readline()
@@ -251,4 +281,4 @@ def read_configuration(path: str | Path, axes: str = "yzx") -> Packing:
     lengths = lengths / unit
     box = Box(*lengths)
     pos -= lengths * np.floor(pos / lengths)
-    return Packing(pos, radii, box, f"file {path} (axes {axes})")
+    return Packing(pos, radii, box, f"file {path} (axes {describe_axes(axes)})")

@@ -1,368 +1,159 @@
-"""The simulation: owns the state and the compiled integrator, drives observers.
+"""The driver: one loop for every integrator.
 
-Order of one run (``Simulation.run``):
+A :class:`Simulation` owns the run: its state, its integrator (a plug-in behind
+:class:`rheodem.integrators.base.Integrator`), the outputs, checkpoints, progress and the
+decision to stop. Order of one run (:meth:`Simulation.run`):
 
-1. resolve the schedule (time step, steps, sampling) and write ``run.json``;
-2. fresh run: build the packing, set affine velocities ``u = U_inf(r)`` and zero
-   spins, build the Verlet list, evaluate the forces at t = 0 (first accelerations
-   and the t = 0 stress sample; no contact history is committed); resume: load
-   the checkpoint and drop output written after it;
-3. repeat until done: advance a compiled chunk of steps (no Python per step),
-   append its stress samples, write a trajectory frame where one is due,
-   checkpoint every ``checkpoint_interval`` wall seconds, show progress;
-4. final checkpoint, ``run.json`` marked finished.
+1. check that the run directory is writable and take its lock (:mod:`rheodem.runlock`:
+   refused while a live process holds it, taken over when its holder is gone); a fresh
+   run builds the initial state (packing, affine velocities, zero spins, Verlet list) and
+   calls ``integrator.start`` (the t = 0 sample), writes the first frame and a checkpoint;
+   a resumed run, before any work, loads the newest usable checkpoint generation
+   (:mod:`rheodem.checkpoint`) and cuts the appended outputs back to it
+   (:func:`rheodem.integrity.repair_outputs`), refusing damage before it with a message
+   naming the file and what to do; then ``run.json``;
+2. repeat until the end: the next stop is the earliest of the end, the next frame and
+   (when ``until_steady``) the next cycle or unit of strain; ``integrator.advance`` runs one
+   compiled chunk towards it within a work budget sized to about half a second; its stress
+   samples go to the log and the steady-state monitor; a frame is written when its time is
+   reached; the steady test runs at each cycle (unit of strain); a checkpoint every
+   ``checkpoint_interval`` wall seconds (after checking that the lock is still ours);
+   progress to the callbacks; a stop request (signal, callback) ends the loop after the
+   chunk;
+3. final checkpoint, ``run.json`` with the status and why the run stopped (the signal,
+   step and time of an interruption), lock released.
+
+Output that cannot be written (disk full, read-only, permissions) raises
+:class:`rheodem.safeio.OutputError` naming the file; ``run.json`` then says ``"failed"``
+with ``"resumable": true`` (when it can still be written) and the run resumes from its last
+checkpoint. A lock taken over by another process (:class:`RunLockLost`) stops the run
+without writing anything more.
+
+The driver has no branch on the kind of integrator: times come from the
+:class:`~rheodem.schedule.Schedule` (rounded by ``Integrator.quantize``), state from
+:class:`~rheodem.state.State`, and everything scheme-specific from the integrator.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 import traceback
-from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
 from rheodem import __version__
-from rheodem.box import Box
-from rheodem.config import load_config, repulsion_force
+from rheodem.checkpoint import CheckpointError, CheckpointMissing, CheckpointStore, canonical_config_json
+from rheodem.config import load_config, resolve_config
+from rheodem.errors import SimulationError
 from rheodem.flow import Flow
-from rheodem.forces.lubrication import coefficient_table
-from rheodem.forces.pairs import (N_PARAMS, N_STATS, P_A1, P_ATT_CUT, P_EPS, P_F_CL, P_F_R, P_FRICTIONAL,
-                                  P_GAMMA_N, P_H_IN, P_H_OUT, P_HAMAKER, P_KAPPA, P_KN, P_KT, P_MU_C,
-                                  P_REACH, P_REP_CUT)
 from rheodem.groups import derived_groups, json_safe, regime_warnings
-from rheodem.integrators.inertial import N_SAMPLE_COLS, advance_inertial, evaluate, sample_row
-from rheodem.integrators.overdamped import (A_DISP, A_DT_MAX, A_DT_MIN, A_GAP, A_HEUN, A_MAXITER, A_RTOL,
-                                            A_STRAIN, N_ADAPT, N_DIAG, advance_overdamped)
-from rheodem.neighbors import build_pairs
-from rheodem.observers.progress import Progress
-from rheodem.observers.stress_log import StressLog
+from rheodem.integrators import integrator_class
+from rheodem.integrity import OutputDamageError, repair_outputs
+from rheodem.observers.progress import ProgressPrinter, ProgressReport, ProgressTimer
+from rheodem.observers.steady import SteadyStateMonitor
+from rheodem.observers.stress_log import SUMMARY_COLUMNS, TENSOR_COLUMNS, StressLog
 from rheodem.observers.trajectory import TrajectoryWriter
-from rheodem.packing import Packing, random_packing, read_configuration
+from rheodem.runlock import RunLock
+from rheodem.safeio import OutputError, atomic_write_text, check_writable
+from rheodem.schedule import TIME_EPS, Schedule, make_schedule
 from rheodem.state import State
+from rheodem.packing import describe_axes
+from rheodem.system import System, configuration_axes
+
+__all__ = ["Simulation", "SimulationError", "RunLockLost", "run_config_file"]
+
+#: Wall seconds of work aimed at per compiled chunk (a stop request waits at most ~2x this).
+CHUNK_SECONDS = 0.5
+#: Keys of run.json that change while a run goes on (not part of the header stored with
+#: the trajectory's first frame and the checkpoints).
+_VOLATILE_KEYS = ("progress", "status", "stop", "checkpoint", "resumable", "resumes", "lock_takeover")
 
 
-class SimulationError(RuntimeError):
-    """The run cannot start or went wrong."""
+class _Unrecorded(SimulationError):
+    """A resume refused without touching run.json (another configuration, nothing to resume)."""
 
 
-@dataclass(frozen=True)
-class Schedule:
-    """Time step and step counts of a run."""
+class RunLockLost(SimulationError):
+    """The run directory's lock was taken over (or removed) while this run held it.
 
-    dt: float
-    total_steps: int
-    sample_every: int
-    frame_every: int  # 0: no periodic frames
-    steps_per_unit: float  # per unit strain (SS) or per cycle (OS)
-
-
-def make_schedule(cfg: dict[str, Any], flow: Flow) -> Schedule:
-    """Steps and sampling. OS shortens dt (never lengthens it) so that a cycle is a whole
-    number of steps divisible by the samples and frames per cycle: phases line up."""
-    dt = cfg["integrator"]["dt"]
-    out = cfg["output"]
-    if flow.is_oscillatory:
-        samples = out["stress_samples_per_cycle"]
-        frames = out["frames_per_cycle"]
-        unit = math.lcm(samples, frames) if frames > 0 else samples
-        n_cycle = unit * math.ceil(flow.period / (dt * unit) - 1e-9)
-        dt_eff = flow.period / n_cycle
-        total = int(round(cfg["flow"]["cycles"] * n_cycle))
-        frame_every = n_cycle // frames if frames > 0 else n_cycle
-        return Schedule(dt_eff, total, n_cycle // samples, frame_every, float(n_cycle))
-    per_unit = 1.0 / (flow.amplitude * dt)
-    total = int(round(cfg["flow"]["strain"] * per_unit))
-    sample_every = max(1, int(round(per_unit / out["stress_samples_per_unit_strain"])))
-    fpu = out["frames_per_unit_strain"]
-    frame_every = max(1, int(round(per_unit / fpu))) if fpu > 0 else 0
-    return Schedule(dt, total, sample_every, frame_every, per_unit)
-
-
-@dataclass(frozen=True)
-class TimeSchedule:
-    """Times of an overdamped run (its steps adapt, so they are counted, not planned)."""
-
-    t_end: float
-    sample_dt: float
-    frame_dt: float  # 0: no periodic frames
-    unit_time: float  # time of a unit strain (SS) or of a cycle (OS)
-
-
-def make_time_schedule(cfg: dict[str, Any], flow: Flow) -> TimeSchedule:
-    out = cfg["output"]
-    if flow.is_oscillatory:
-        period = flow.period
-        fpc = out["frames_per_cycle"]
-        return TimeSchedule(cfg["flow"]["cycles"] * period, period / out["stress_samples_per_cycle"],
-                            period / fpc if fpc > 0 else period, period)
-    unit = 1.0 / flow.amplitude
-    fpu = out["frames_per_unit_strain"]
-    return TimeSchedule(cfg["flow"]["strain"] * unit, unit / out["stress_samples_per_unit_strain"],
-                        unit / fpu if fpu > 0 else 0.0, unit)
-
-
-def adaptive_parameters(cfg: dict[str, Any], ts: TimeSchedule) -> np.ndarray:
-    """The overdamped kernel's step-control vector (layout ``A_*``)."""
-    integ = cfg["integrator"]
-    a = np.zeros(N_ADAPT)
-    if integ["adaptive"]:
-        a[A_DISP] = integ["max_displacement"]
-        a[A_GAP] = integ["gap_fraction"]
-        a[A_STRAIN] = integ["max_strain_step"]
-        a[A_DT_MAX] = ts.sample_dt
-        a[A_DT_MIN] = 1e-9 * ts.sample_dt
-    else:  # fixed step: every bound off, dt_max = dt_min = dt
-        a[A_DISP] = 1e300
-        a[A_GAP] = 1e300
-        a[A_STRAIN] = 1e300
-        a[A_DT_MAX] = integ["dt"]
-        a[A_DT_MIN] = integ["dt"]
-    a[A_RTOL] = integ["cg_tolerance"]
-    a[A_MAXITER] = integ["cg_max_iterations"]
-    scheme = integ["scheme"]
-    if scheme == "auto":
-        scheme = "heun" if cfg["flow"]["type"] == "oscillatory" else "euler"
-    a[A_HEUN] = 1.0 if scheme == "heun" else 0.0
-    return a
-
-
-def pair_parameters(cfg: dict[str, Any]) -> np.ndarray:
-    """The kernels' parameter vector (layout ``rheodem.forces.pairs.P_*``)."""
-    prm = np.zeros(N_PARAMS)
-    lub, con = cfg["lubrication"], cfg["contact"]
-    prm[P_H_IN] = lub["inner_cutoff"]
-    prm[P_H_OUT] = lub["outer_cutoff"]
-    prm[P_KN] = con["kn"]
-    prm[P_KT] = con["kt"]
-    prm[P_MU_C] = con["friction"]
-    prm[P_F_CL] = con["critical_load"]
-    prm[P_GAMMA_N] = con["normal_damping"]
-    prm[P_FRICTIONAL] = 1.0 if (con["kt"] > 0 and con["friction"] > 0) else 0.0
-    reach = lub["outer_cutoff"]
-    if "repulsion" in cfg:
-        prm[P_F_R] = repulsion_force(cfg)
-        prm[P_KAPPA] = 1.0 / cfg["repulsion"]["debye_length"]
-        prm[P_REP_CUT] = cfg["repulsion"]["cutoff"]
-        reach = max(reach, cfg["repulsion"]["cutoff"])
-    if "attraction" in cfg:
-        prm[P_HAMAKER] = cfg["attraction"]["hamaker"]
-        prm[P_EPS] = cfg["attraction"]["epsilon"]
-        prm[P_ATT_CUT] = cfg["attraction"]["cutoff"]
-        reach = max(reach, cfg["attraction"]["cutoff"])
-    prm[P_REACH] = reach
-    prm[P_A1] = 1.0
-    return prm
+    The run stops at once without writing anything more: another process owns the
+    directory now (it resumes from the last checkpoint)."""
 
 
 class Simulation:
     """A run of one configuration into one directory.
 
     Args:
-        cfg: resolved configuration (:func:`rheodem.config.resolve_config`).
+        config: resolved configuration (:func:`rheodem.config.resolve_config`), a raw dict
+            of TOML tables (resolved here), or the path of a TOML file.
         run_dir: output directory (created).
         config_path: where the configuration came from (recorded in run.json).
-        quiet: no progress display.
+        quiet: no progress display on stderr.
+
+    Example::
+
+        sim = Simulation("examples/quick.toml", "runs/quick")
+        sim.run(progress=lambda r: print(f"{r.value:.1f} {r.label}"))
     """
 
-    def __init__(self, cfg: dict[str, Any], run_dir: str | Path, config_path: str | None = None,
+    def __init__(self, config: dict[str, Any] | str | Path, run_dir: str | Path, config_path: str | None = None,
                  quiet: bool = False):
+        if isinstance(config, (str, Path)):
+            config_path = config_path or str(Path(config).resolve())
+            cfg = load_config(config)
+        elif _is_resolved(config):
+            cfg = config
+        else:
+            cfg = resolve_config(config)
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         self.config_path = config_path
         self.quiet = quiet
         self.flow = Flow.from_config(cfg["flow"])
-        self.overdamped = cfg["integrator"]["type"] == "overdamped"
-        self.schedule = make_schedule(cfg, self.flow)
-        self.times = make_time_schedule(cfg, self.flow)
-        self.adapt = adaptive_parameters(cfg, self.times)
-        self.diagnostics = np.zeros(N_DIAG)
-        self.packing = self._packing()
-        self.box: Box = self.packing.box
-        radii = self.packing.radii
-        self.radius = np.ascontiguousarray(radii, dtype=np.float64)
-        self.species_radii, species = np.unique(np.round(radii, 12), return_inverse=True)
-        self.species = species.astype(np.int64)
-        rho = cfg["integrator"]["density"]
-        mass = rho * (4.0 / 3.0) * np.pi * radii**3
-        self.inv_mass = 1.0 / mass
-        self.inv_inertia = 1.0 / (0.4 * mass * radii**2)
-        self.coef = coefficient_table(self.species_radii)
-        self.prm = pair_parameters(cfg)
-        self.reach = float(self.prm[P_REACH])
-        self.skin = float(cfg["neighbors"]["skin"])
-        self.phi = self.packing.volume_fraction
-        self.y0 = 0.5 * self.box.ly if cfg["flow"]["zero_velocity_plane"] == "center" else 0.0
+        self.system = System.from_config(cfg)
+        cls = integrator_class(cfg)
+        self.schedule: Schedule = cls.quantize(cfg, make_schedule(cfg, self.flow))
+        self.integrator = cls(cfg, self.system, self.flow, self.schedule)
         self.groups = derived_groups(cfg)
-        self.warnings = regime_warnings(self.groups) + ([] if self.overdamped else self._stability_warnings())
-        self.stokes_diag = np.empty((len(radii), 6))
-        self.stokes_diag[:, :3] = (6.0 * np.pi * radii)[:, None]
-        self.stokes_diag[:, 3:] = (8.0 * np.pi * radii**3)[:, None]
-        self._check_box()
+        self.warnings = regime_warnings(self.groups) + self.integrator.warnings() + self._axes_warnings()
         self.state: State | None = None
+        self.monitor = self._new_monitor()
+        self.stop_reason: str | None = None
+        self._config_json = canonical_config_json(json.dumps(cfg, default=_json_default))
+        self._started = _now()
 
-    # ------------------------------------------------------------------ setup
-    def _packing(self) -> Packing:
-        sysc = self.cfg["system"]
-        if sysc["configuration"]:
-            return read_configuration(sysc["configuration"], sysc["configuration_axes"])
-        return random_packing(sysc["n_particles"], sysc["volume_fraction"], sysc["size_ratio"],
-                              sysc["large_volume_share"], sysc["seed"])
+    def _axes_warnings(self) -> list[str]:
+        if not self.cfg["system"]["configuration"]:
+            return []
+        axes, given = configuration_axes(self.cfg)
+        if given:
+            return []
+        return [f"[system] configuration_axes not given: the file's axes were mapped as {describe_axes(axes)}; "
+                'set "hlgd", "lfdem" (flow x, gradient z) or a permutation to say how the file is oriented']
 
-    def _check_box(self) -> None:
-        r_list = 2.0 * self.radius.max() + self.reach + self.skin
-        tilt = self.box.lx / (2.0 * self.box.ly)
-        need = 2.0 * r_list * math.sqrt(1.0 + tilt * tilt)
-        if min(self.box.lx, self.box.ly, self.box.lz) <= need:
-            raise SimulationError(
-                f"system: box edge {min(self.box.lx, self.box.ly, self.box.lz):.3g} must exceed {need:.3g} "
-                f"(twice the neighbour-list radius {r_list:.3g} at the largest tilt): use more particles "
-                "or a smaller [neighbors] skin")
-
-    def _stability_warnings(self) -> list[str]:
-        """Explicit-integration bound: dt below about m / (2 X_A(h_in)) of the stiffest pair."""
-        h_in = self.cfg["lubrication"]["inner_cutoff"]
-        worst = math.inf
-        rho = self.cfg["integrator"]["density"]
-        for a, ai in enumerate(self.species_radii):
-            for b, aj in enumerate(self.species_radii):
-                delta = 2.0 * h_in / (ai + aj)
-                xa = self.coef[a, b, 0] / delta + self.coef[a, b, 1] * math.log(1.0 / delta)
-                m_red = 1.0 / (1.0 / (rho * 4.0 / 3.0 * math.pi * ai**3) + 1.0 / (rho * 4.0 / 3.0 * math.pi * aj**3))
-                worst = min(worst, m_red / xa)
-        if self.schedule.dt > worst:
-            return [f"[integrator] dt = {self.schedule.dt:.3g} exceeds the lubrication relaxation time "
-                    f"~ m/(2 X_A(h_in)) = {worst:.3g}: the explicit scheme may be unstable"]
-        return []
-
-    def initial_state(self) -> tuple[State, np.ndarray]:
-        """Affine velocities, zero spins, fresh list, forces at t = 0 (nothing committed)."""
-        pos = self.packing.positions.copy()
-        n = len(pos)
-        vel = np.zeros((n, 3))
-        rate0 = self.flow.rate(0.0)
-        vel[:, 0] = rate0 * (pos[:, 1] - self.y0)
-        omg = np.zeros((n, 3))
-        pi, pj = build_pairs(pos, self.radius, self.box.lx, self.box.ly, self.box.lz, 0.0, self.reach + self.skin)
-        st = State(step=0, position=pos, velocity=vel, omega=omg, acceleration=np.zeros((n, 3)),
-                   angular_acceleration=np.zeros((n, 3)), unwrapped=pos.copy(), pair_i=pi, pair_j=pj,
-                   xi=np.zeros((len(pi), 3)), frictional=np.zeros(len(pi), np.int8),
-                   nonaffine=np.zeros((n, 3)))
-        if self.overdamped:
-            # warm start of the first solve: the undisturbed flow; first step: a small strain
-            st.omega[:, 2] = -0.5 * rate0
-            st.dt_next = min(self.adapt[A_DT_MAX], self.cfg["integrator"]["max_displacement"] / abs(rate0))
-            if not self.cfg["integrator"]["adaptive"]:
-                st.dt_next = self.cfg["integrator"]["dt"]
-            return st, None  # the first solve (t = 0) gives the first sample
-        if self.cfg["integrator"]["initial_velocities"] == "force_balanced":
-            self._force_balanced_velocities(st)
-        row = self._evaluate_now(st)
-        return st, row
-
-    def _force_balanced_velocities(self, st: State) -> None:
-        """Set velocities and spins to the inertialess solution at t = 0 (one tight solve)."""
-        from rheodem.integrators.overdamped import (N_GEO, active_pairs, block_preconditioner, pcg,
-                                                    prepare_step, right_hand_side)
-        P, n = len(st.pair_i), st.n
-        geo = np.zeros((P, N_GEO))
-        mode = np.zeros(P, np.int8)
-        ft = np.zeros((P, 3))
-        rate = self.flow.rate(0.0)
-        b = self.box
-        # dt -> 0: contact springs act only through their current forces
-        prepare_step(st.position, self.radius, self.species, self.coef, st.pair_i, st.pair_j, st.xi,
-                     st.frictional, b.lx, b.ly, b.lz, b.offset(0.0), 0.0, self.prm, geo, mode, ft)
-        rhs = np.zeros((n, 6))
-        right_hand_side(st.position, self.radius, st.pair_i, st.pair_j, geo, ft, self.prm, b.ly, rate, self.y0,
-                        self.stokes_diag, rhs)
-        inv = np.zeros((n, 6, 6))
-        block_preconditioner(geo, st.pair_i, st.pair_j, self.stokes_diag, inv)
-        U = np.concatenate([st.velocity, st.omega], axis=1)
-        pcg(U, rhs, geo, active_pairs(geo, st.pair_i, st.pair_j), self.stokes_diag, inv, 1e-12, 100000)
-        st.velocity[:] = U[:, :3]
-        st.omega[:] = U[:, 3:]
-
-    def _evaluate_now(self, st: State) -> np.ndarray:
-        """Forces at the state's time without committing history; returns a stress row."""
-        n = st.n
-        force = np.zeros((n, 3))
-        torque = np.zeros((n, 3))
-        stress = np.zeros((6, 3, 3))
-        stats = np.zeros(N_STATS)
-        t = st.step * self.schedule.dt
-        strain = self.flow.strain(t)
-        rate = self.flow.rate(t)
-        evaluate(st.position, st.velocity, st.omega, self.radius, self.species, self.coef, st.pair_i, st.pair_j,
-                 st.xi, st.frictional, np.zeros_like(st.xi), np.zeros_like(st.frictional),
-                 self.box.lx, self.box.ly, self.box.lz, self.box.offset(strain), rate, rate, self.schedule.dt,
-                 self.y0, self.prm, force, torque, True, stress, stats)
-        st.acceleration[:] = force * self.inv_mass[:, None]
-        st.angular_acceleration[:] = torque * self.inv_inertia[:, None]
-        row = np.zeros((1, N_SAMPLE_COLS))
-        sample_row(row[0], st.step, t, strain, st.strain_total, rate, stress, stats, self.box.volume, self.phi)
-        return row
-
-    # ------------------------------------------------------------------ stepping
-    def advance(self, st: State, n_steps: int, samples: np.ndarray) -> int:
-        """Advance the state by ``n_steps`` in one compiled call; returns samples written."""
-        f = self.flow
-        res = advance_inertial(
-            st.position, st.velocity, st.omega, st.acceleration, st.angular_acceleration, st.unwrapped,
-            self.radius, self.species, self.inv_mass, self.inv_inertia, self.coef, self.prm,
-            st.pair_i, st.pair_j, st.xi, st.frictional, st.nonaffine, st.max_nonaffine, st.strain_travel,
-            st.strain_total, self.box.lx, self.box.ly, self.box.lz, self.y0, self.phi,
-            f.code, f.amplitude, f.omega, self.schedule.dt, st.step, n_steps,
-            self.schedule.sample_every, self.reach, self.skin, self.cfg["integrator"]["offset_lag"], samples)
-        (st.pair_i, st.pair_j, st.xi, st.frictional, st.max_nonaffine, st.strain_travel,
-         st.strain_total, n_samples, n_rebuilds) = res
-        st.step += n_steps
-        st.time = st.step * self.schedule.dt
-        st.rebuilds += n_rebuilds
-        return n_samples
-
-    def advance_to(self, st: State, t_stop: float, max_steps: int, samples: np.ndarray,
-                   final_sample: bool = False) -> int:
-        """Overdamped: advance to time ``t_stop`` (at most ``max_steps`` steps) in one compiled call."""
-        f = self.flow
-        U = np.ascontiguousarray(np.concatenate([st.velocity, st.omega], axis=1))
-        res = advance_overdamped(
-            st.position, U, st.unwrapped, self.radius, self.species, self.coef, self.prm, self.adapt,
-            self.stokes_diag, st.pair_i, st.pair_j, st.xi, st.frictional, st.nonaffine, st.max_nonaffine,
-            st.strain_travel, st.strain_total, self.box.lx, self.box.ly, self.box.lz, self.y0, self.phi,
-            f.code, f.amplitude, f.omega, st.time, st.dt_next, st.step, t_stop, max_steps,
-            self.times.sample_dt, self.reach, self.skin, final_sample, samples, self.diagnostics)
-        (st.pair_i, st.pair_j, st.xi, st.frictional, st.max_nonaffine, st.strain_travel, st.strain_total,
-         st.time, st.dt_next, st.step, n_samples) = res
-        st.velocity[:] = U[:, :3]
-        st.omega[:] = U[:, 3:]
-        return n_samples
+    def _new_monitor(self) -> SteadyStateMonitor:
+        f = self.cfg["flow"]
+        return SteadyStateMonitor(self.schedule, f["strain_amplitude"], f["angular_frequency"],
+                                  self.cfg["analysis"]["window"])
 
     # ------------------------------------------------------------------ metadata
-    def metadata(self, status: str, started: str, finished: str | None = None, error: str | None = None,
-                 step: int = 0) -> dict[str, Any]:
-        sched = self.schedule
-        unit_key = "steps_per_cycle" if self.flow.is_oscillatory else "steps_per_unit_strain"
-        counts = np.bincount(self.species)
-        if self.overdamped:
-            ts = self.times
-            integ = {"type": "overdamped", "adaptive": self.cfg["integrator"]["adaptive"],
-                     "t_end": ts.t_end, "sample_dt": ts.sample_dt,
-                     ("time_per_cycle" if self.flow.is_oscillatory else "time_per_unit_strain"): ts.unit_time,
-                     "zero_velocity_height": self.y0,
-                     "steps": int(self.diagnostics[0]), "solves": int(self.diagnostics[1]),
-                     "cg_iterations": int(self.diagnostics[2]), "max_cg_residual": float(self.diagnostics[3])}
-            t_now = self.state.time if self.state is not None else 0.0
-            progress = {"step": step, "t": t_now, "fraction": t_now / ts.t_end if ts.t_end else 1.0}
-        else:
-            integ = {"type": self.cfg["integrator"]["type"], "dt": sched.dt, unit_key: sched.steps_per_unit,
-                     "total_steps": sched.total_steps, "zero_velocity_height": self.y0}
-            progress = {"step": step, "t": step * sched.dt,
-                        "fraction": step / sched.total_steps if sched.total_steps else 1.0}
+    @property
+    def until_steady(self) -> bool:
+        return bool(self.cfg["flow"]["until_steady"])
+
+    def metadata(self, status: str, finished: str | None = None, error: str | None = None) -> dict[str, Any]:
+        """The content of run.json."""
+        sch, s = self.schedule, self.system
+        st = self.state
+        t_now = st.time if st is not None else 0.0
+        unit = "cycle" if sch.oscillatory else "strain"
+        counts = np.bincount(s.species)
         return {
             "rheodem_version": __version__,
             "status": status,
@@ -372,201 +163,463 @@ class Simulation:
             "seed": self.cfg["system"]["seed"],
             "groups": json_safe(self.groups),
             "system": {
-                "n_particles": int(len(self.radius)),
-                "box": [self.box.lx, self.box.ly, self.box.lz],
-                "volume_fraction": self.phi,
-                "radii_species": [float(r) for r in self.species_radii],
+                "n_particles": s.n,
+                "box": [s.box.lx, s.box.ly, s.box.lz],
+                "volume_fraction": s.phi,
+                "radii_species": [float(r) for r in s.species_radii],
                 "n_per_species": [int(c) for c in counts],
-                "packing": self.packing.source,
+                "packing": s.packing.source,
+                "configuration_axes": (describe_axes(configuration_axes(self.cfg)[0])
+                                       + ("" if configuration_axes(self.cfg)[1] else " (not given: the default)"))
+                if self.cfg["system"]["configuration"] else None,
+                "zero_velocity_height": s.y0,
             },
-            "integrator": integ,
-            "sampling": {"stress_every_steps": None if self.overdamped else sched.sample_every,
-                         "stress_every_time": self.times.sample_dt,
-                         "frame_every_steps": None if self.overdamped else sched.frame_every,
-                         "frame_every_time": self.times.frame_dt,
-                         "frames_at_cycle_starts": self.flow.is_oscillatory},
-            "progress": progress,
-            "started": started,
+            "integrator": self.integrator.metadata(),
+            "schedule": {"t_end": sch.t_end, "sample_dt": sch.sample_dt, "frame_dt": sch.frame_dt,
+                         ("time_per_cycle" if sch.oscillatory else "time_per_unit_strain"): sch.unit_time,
+                         "frames_at_cycle_starts": sch.oscillatory},
+            "progress": {"step": st.step if st is not None else 0, "t": t_now,
+                         "fraction": t_now / sch.t_end if sch.t_end else 1.0,
+                         unit + ("s" if sch.oscillatory else ""): sch.progress(t_now)},
+            "stop": self._stop_record(status),
+            "checkpoint": getattr(self, "_last_checkpoint", None),
+            "resumable": self._resumable(status),
+            "resumes": getattr(self, "_resumes", []),
+            "lock_takeover": getattr(self, "_lock_takeover", None),
+            "started": self._started,
             "finished": finished,
             "warnings": self.warnings,
         }
 
+    def _stop_record(self, status: str | None = None) -> dict[str, Any] | None:
+        """Why the run stopped: ``reason`` ``"steady"``, ``"cap"`` or ``"end"`` (finished);
+        ``"signal"`` (with ``signal``), ``"request"`` (with ``request``, the stop callback's
+        text) or ``"stop_at_step"`` (interrupted / stopped); then ``step``, ``t``, the cycle
+        or strain reached, ``until_steady`` and ``window``."""
+        if self.state is None:
+            return None
+        interruption = getattr(self, "_interruption", None)
+        if status in ("interrupted", "stopped") and interruption is not None:
+            rec = dict(interruption)
+        elif self.stop_reason is not None and status != "failed":
+            rec = {"reason": self.stop_reason}
+        else:
+            return None
+        key = "cycle" if self.schedule.oscillatory else "strain"
+        rec.update({"step": int(self.state.step), "t": float(self.state.time),
+                    key: self.schedule.progress(self.state.time),
+                    "until_steady": self.until_steady, "window": self.cfg["analysis"]["window"]})
+        return rec
+
+    def _resumable(self, status: str) -> bool:
+        """``--resume`` can continue the run: it has a checkpoint and did not finish or fail
+        for a reason a resume would meet again (output errors are resumable)."""
+        if getattr(self, "_last_checkpoint", None) is None:
+            return False
+        if status == "failed":
+            return bool(getattr(self, "_failure_resumable", False))
+        return status != "finished"
+
     def _write_json(self, meta: dict[str, Any]) -> None:
-        path = self.run_dir / "run.json"
-        tmp = path.with_name("run.json.tmp")
-        tmp.write_text(json.dumps(meta, indent=2, default=_json_default) + "\n")
-        tmp.replace(path)
+        """Replace run.json atomically (temporary file, fsync, rename).
+
+        Raises:
+            OutputError: it cannot be written (the old run.json stays).
+        """
+        atomic_write_text(self.run_dir / "run.json", json.dumps(meta, indent=2, default=_json_default) + "\n")
+
+    def _write_json_quietly(self, meta: dict[str, Any]) -> None:
+        """:meth:`_write_json` on an error path: a failure to write is reported, not raised."""
+        try:
+            self._write_json(meta)
+        except Exception as exc:  # noqa: BLE001 -- best effort: the original error is what counts
+            self._warn(f"could not record the status {meta.get('status')!r} in {self.run_dir / 'run.json'} "
+                       f"({getattr(exc, 'reason', exc)})")
+
+    def _warn(self, msg: str) -> None:
+        """A warning about the run directory (resume repairs, lock take-over): always shown, on stderr."""
+        print(f"warning: {msg}", file=sys.stderr, flush=True)
+
+    # ------------------------------------------------------------------ checkpoint
+    def _save_checkpoint(self, store: CheckpointStore) -> None:
+        """A new checkpoint generation of the current state, recording how many stress rows
+        and frames the outputs hold (checked on resume); refused if the lock is lost."""
+        self._check_lock(heartbeat=True)
+        st = self.state
+        arrays = {f"state.{k}": v for k, v in st.to_arrays().items()}
+        arrays.update({f"integrator.{k}": v for k, v in self.integrator.checkpoint().items()})
+        arrays.update({f"monitor.{k}": v for k, v in self.monitor.checkpoint().items()})
+        rows, frames = self._log.rows, self._traj.frames
+        store.save(arrays, {"step": st.step, "time": st.time, "rows": rows, "frames": frames,
+                            "stop_reason": self.stop_reason, "header": self._header})
+        self._last_checkpoint = {"step": int(st.step), "t": float(st.time), "rows": rows, "frames": frames,
+                                 "written": _now()}
+
+    def _load_checkpoint(self, store: CheckpointStore):
+        """Restore the newest usable checkpoint generation; returns it (its ``meta`` holds
+        the row and frame counts of the outputs at that time).
+
+        Raises:
+            SimulationError: no usable generation (the message names each file and what to do).
+        """
+        try:
+            ck = store.load()
+        except CheckpointMissing as exc:
+            raise _Unrecorded(f"--resume: {exc}") from None
+        except CheckpointError as exc:
+            if exc.problems and all(why in ("missing", "holds a run of a different configuration")
+                                    for why in exc.problems.values()):
+                raise _Unrecorded(
+                    f"--resume: the checkpoints in {self.run_dir} hold a run of a different configuration "
+                    f"({', '.join(p.name for p, why in exc.problems.items() if why != 'missing')}): resume with "
+                    "the configuration the run was started with, or run this one into another --out") from None
+            raise SimulationError(f"--resume: {exc}") from None
+        for w in ck.warnings:
+            self._warn(w)
+        a = ck.arrays
+
+        def part(prefix: str) -> dict[str, np.ndarray]:
+            return {k[len(prefix):]: v for k, v in a.items() if k.startswith(prefix)}
+
+        if not any(k.startswith("state.") for k in a):
+            raise SimulationError(f"--resume: {ck.path} is a checkpoint of an older rheodem (before 0.2); "
+                                  "start the run again without --resume")
+        self.state = State.from_arrays(part("state."))
+        self.integrator.restore(part("integrator."))
+        self.monitor.restore(part("monitor."))
+        self.stop_reason = ck.meta.get("stop_reason")
+        self._last_checkpoint = {"step": int(self.state.step), "t": float(self.state.time),
+                                 "rows": ck.meta.get("rows"), "frames": ck.meta.get("frames"),
+                                 "written": ck.written, "file": ck.path.name, "generation": ck.generation}
+        return ck
 
     # ------------------------------------------------------------------ run
-    def run(self, resume: bool = False, stop_at_step: int | None = None) -> State:
+    def initial_state(self) -> State:
+        """The t = 0 state (packing, affine velocities, zero spins, Verlet list) after the
+        integrator's start (overdamped: the first solve), without writing any file; also
+        ``self.state``. For driving the integrator directly (benchmarks, notebooks)."""
+        self.state = State.initial(self.system, self.flow.rate(0.0))
+        self._start_rows = self.integrator.start(self.state)
+        return self.state
+
+    def run(self, resume: bool = False, progress: Callable[[ProgressReport], None] | None = None,
+            stop: Callable[[], str | None] | None = None, stop_at_step: int | None = None, *,
+            lock: RunLock | None = None) -> State:
         """Run (or resume) to the end; returns the final state.
 
-        ``stop_at_step`` stops early at that step (after checkpointing), as a kill
-        followed by ``--resume`` would; used to test exact restarts.
+        Args:
+            resume: continue from the run directory's checkpoint (outputs after it are dropped).
+            progress: called with a :class:`~rheodem.observers.progress.ProgressReport` after
+                every chunk (in addition to the terminal display unless ``quiet``).
+            stop: polled after every chunk; a non-None return (the reason) checkpoints and
+                ends the run with status ``"interrupted"``. A
+                :class:`rheodem.interrupt.StopSignals` (what ``rheodem run`` passes) also
+                gives the signal, recorded in run.json's ``stop``.
+            stop_at_step: stop (checkpointed, status ``"stopped"``) once this many steps are
+                done, as a kill followed by ``--resume`` would; used to test exact restarts.
+            lock: the run directory's :class:`~rheodem.runlock.RunLock`, already held by the
+                caller (``rheodem run`` takes it before checking the directory); default: the
+                run takes (and releases) it itself. It is re-entrant per thread, so a caller
+                holding it in this thread (a sweep case) need not pass it.
+
+        After the call :attr:`status` is ``"finished"``, ``"interrupted"`` or ``"stopped"``.
+
+        Raises:
+            rheodem.runlock.RunLockError: a live process holds the directory's lock (nothing done).
+            OutputError: an output cannot be written (the directory at the start, or a file
+                later: the run is left resumable from its last checkpoint).
+            SimulationError: the run cannot start or resume (the message says which file
+                and what to do; nothing written), or went wrong; :class:`RunLockLost` when
+                another process took the lock over.
         """
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        ckpt = self.run_dir / "checkpoint.npz"
-        started = _now()
-        log = StressLog(self.run_dir)
-        header = {k: v for k, v in self.metadata("running", started).items() if k not in ("progress", "status")}
-        self._header_json = json.dumps(header, default=_json_default)
-        traj = TrajectoryWriter(self.run_dir / "trajectory.gsd", self.box, self.radius, self.species, header)
-        if resume:
-            if not ckpt.exists():
-                raise SimulationError(f"--resume: no checkpoint in {self.run_dir}")
-            old = json.loads((self.run_dir / "run.json").read_text())
-            if _canonical(old.get("config")) != _canonical(self.cfg):
-                raise SimulationError(f"--resume: {self.run_dir} holds a run of a different configuration")
-            started = old.get("started") or started
-            st, _ = State.load(ckpt)
-            log.open(resume_step=st.step)
-            traj.open(resume_step=st.step)
-        else:
-            st, row0 = self.initial_state()
-            log.open(resume_step=None)
-            traj.open(resume_step=None)
-            if row0 is not None:
-                log.append(row0)
-            self._frame(traj, st)
-            st.save(ckpt, run_json=self._header_json)
-        self.state = st
-        self._write_json(self.metadata("running", started, step=st.step))
-        sched = self.schedule
-        if self.flow.is_oscillatory:
-            prog = Progress(sched.total_steps, "cycle", 1.0 / sched.steps_per_unit, self.cfg["flow"]["cycles"],
-                            quiet=self.quiet)
-        else:
-            prog = Progress(sched.total_steps, "strain", 1.0 / sched.steps_per_unit, self.cfg["flow"]["strain"],
-                            quiet=self.quiet)
-        for w in self.warnings:
-            if not self.quiet:
-                print(f"warning: {w}", flush=True)
+        check_writable(self.run_dir)
+        if lock is None:
+            lock = RunLock(self.run_dir, owner="rheodem run")
+        acquired = None
+        if not lock.held:
+            acquired = lock.acquire()
         try:
-            self._loop(st, log, traj, ckpt, prog, stop_at_step)
-        except BaseException as exc:
+            return self._run_locked(lock, resume, progress, stop, stop_at_step)
+        finally:
+            self._lock = None
+            if acquired is not None:
+                acquired.release()
+
+    def _run_locked(self, lock: RunLock, resume: bool, progress, stop, stop_at_step) -> State:
+        self._lock = lock
+        self.status = "running"
+        self._interruption = None
+        self._failure_resumable = False
+        self._last_checkpoint = None
+        self._resumes = []
+        self._lock_takeover = None
+        if lock.took_over is not None:
+            self._lock_takeover = f"{lock.took_over.describe()}: {lock.took_over.reason}"
+            self._warn(f"{self.run_dir}: took over the stale lock of {self._lock_takeover}")
+        store = CheckpointStore(self.run_dir, config_json=self._config_json)
+        self._log = log = StressLog(self.run_dir)
+        callbacks: list[Callable[[ProgressReport], None]] = [] if self.quiet else [ProgressPrinter()]
+        if progress is not None:
+            callbacks.append(progress)
+        rows_kept = 0
+        if resume:  # every check and repair before any work
+            try:
+                rows_kept = self._prepare_resume(store)
+            except _Unrecorded:
+                raise  # another configuration, or nothing to resume: run.json is not touched
+            except SimulationError as exc:  # damage: recorded (run.json "failed", not resumable as it is)
+                self.status = "failed"
+                self._write_json_quietly(self.metadata("failed", error=str(exc)))
+                raise
+        else:
+            self._prepare_fresh(store)
+        header = {k: v for k, v in self.metadata("running").items() if k not in _VOLATILE_KEYS}
+        self._header = json.dumps(header, default=_json_default)
+        self._traj = traj = TrajectoryWriter(self.run_dir / "trajectory.gsd", self.system.box, self.system.radius,
+                                             self.system.species, header)
+        try:
+            if resume:
+                log.open(resume=True, rows=rows_kept)
+                traj.open(resume=True)
+            else:
+                self.initial_state()
+                log.open()
+                traj.open()
+                rows = self._start_rows
+                log.append(rows)
+                self.monitor.add(rows)
+                self._frame(traj)
+                self._save_checkpoint(store)
+            self._write_json(self.metadata("running"))
+            for w in self.warnings:
+                self._say(f"warning: {w}")
+            status = self._loop(log, traj, store, callbacks, stop, stop_at_step)
+            self._check_lock()
             traj.close()
-            msg = f"{type(exc).__name__}: {exc}"
-            self._write_json(self.metadata("failed" if not isinstance(exc, KeyboardInterrupt) else "interrupted",
-                                           started, error=msg, step=st.step))
-            if not isinstance(exc, (SimulationError, KeyboardInterrupt)):
-                (self.run_dir / "error.txt").write_text(traceback.format_exc())
+            self._save_checkpoint(store)
+            self.status = status
+            self._write_json(self.metadata(status, finished=_now() if status == "finished" else None))
+        except RunLockLost:
+            self._close_quietly(traj)  # nothing more is written: the directory is another process's now
             raise
-        traj.close()
-        st.save(ckpt, run_json=self._header_json)
-        prog.finish(st.step, value=self._progress_value(st))
-        done = self._done(st)
-        self._write_json(self.metadata("finished" if done else "stopped", started,
-                                       finished=_now() if done else None, step=st.step))
-        return st
+        except OutputError as exc:
+            self._close_quietly(traj)
+            self._failure_resumable = True
+            self.status = "failed"
+            self._write_json_quietly(self.metadata("failed", error=str(exc)))
+            raise
+        except KeyboardInterrupt:  # SIGINT without StopSignals (library use): resume from the last checkpoint
+            self._close_quietly(traj)
+            self._interruption = {"reason": "signal", "signal": "SIGINT"}
+            self.status = "interrupted"
+            self._write_json_quietly(self.metadata("interrupted"))
+            raise
+        except BaseException as exc:
+            self._close_quietly(traj)
+            self.status = "failed"
+            self._write_json_quietly(self.metadata("failed", error=f"{type(exc).__name__}: {exc}"))
+            if not isinstance(exc, SimulationError):
+                try:
+                    atomic_write_text(self.run_dir / "error.txt", traceback.format_exc())
+                except OutputError:
+                    pass
+            raise
+        return self.state
 
-    def _done(self, st: State) -> bool:
-        if self.overdamped:
-            return st.time >= self.times.t_end * (1.0 - 1e-12)
-        return st.step >= self.schedule.total_steps
+    def _prepare_fresh(self, store: CheckpointStore) -> None:
+        """A fresh run replaces whatever the directory held: the checkpoints of an earlier run
+        (they would not match the new outputs) and its error report go first."""
+        for path in (*store.paths, self.run_dir / "error.txt"):
+            try:
+                path.unlink()
+            except FileNotFoundError:
+                pass
+            except OSError as exc:
+                from rheodem.safeio import output_error
 
-    def _progress_value(self, st: State) -> float:
-        if self.overdamped:
-            return st.time / self.times.unit_time
-        return st.step / self.schedule.steps_per_unit
+                raise (output_error(exc, path) or exc) from None
 
-    def _loop_overdamped(self, st: State, log: StressLog, traj: TrajectoryWriter, ckpt: Path, prog: Progress,
-                         stop_at_step: int | None = None) -> None:
-        ts = self.times
-        chunk = 64
-        last_ckpt = time.perf_counter()
-        interval = self.cfg["output"]["checkpoint_interval"]
-        eps = 1e-12 * ts.sample_dt
-        while True:
-            finished = st.time >= ts.t_end - eps
-            if stop_at_step is not None and st.step >= stop_at_step:
-                break
-            t_stop = ts.t_end
-            if ts.frame_dt > 0:
-                k = np.floor(st.time / ts.frame_dt + 1e-9) + 1
-                t_stop = min(t_stop, k * ts.frame_dt)
-            max_steps = chunk if stop_at_step is None else min(chunk, stop_at_step - st.step)
-            samples = np.zeros((max_steps + 2, N_SAMPLE_COLS))
-            t0 = time.perf_counter()
-            ns = self.advance_to(st, t_stop, max_steps, samples, final_sample=finished)
-            dt_wall = time.perf_counter() - t0
-            if not (np.isfinite(st.position).all() and np.isfinite(st.velocity).all()):
-                raise SimulationError(f"the state became non-finite near t = {st.time:.6g}")
-            log.append(samples[:ns])
-            if finished:
-                break
-            at_frame = ts.frame_dt > 0 and abs(st.time / ts.frame_dt - round(st.time / ts.frame_dt)) < 1e-9
-            if at_frame and st.time < ts.t_end - eps:
-                self._frame(traj, st)
-            now = time.perf_counter()
-            if now - last_ckpt >= interval:
-                st.save(ckpt, run_json=self._header_json)
-                self._write_json(self.metadata("running", self._started_from_json(), step=st.step))
-                last_ckpt = now
-            prog.update(st.step, value=self._progress_value(st))
-            if dt_wall > 0:
-                chunk = int(min(max(chunk * min(4.0, 0.5 / dt_wall), 4), 1_000_000))
-        if self._done(st):
-            self._frame(traj, st)
+    def _prepare_resume(self, store: CheckpointStore) -> int:
+        """Before any work: run.json's configuration, the newest usable checkpoint, and the
+        outputs cut back to it. Returns the stress rows kept.
 
-    def _loop(self, st: State, log: StressLog, traj: TrajectoryWriter, ckpt: Path, prog: Progress,
-              stop_at_step: int | None = None) -> None:
-        if self.overdamped:
-            return self._loop_overdamped(st, log, traj, ckpt, prog, stop_at_step)
-        sched = self.schedule
-        end = sched.total_steps if stop_at_step is None else min(stop_at_step, sched.total_steps)
-        chunk = 256
-        last_ckpt = time.perf_counter()
-        interval = self.cfg["output"]["checkpoint_interval"]
-        frame_every = sched.frame_every
-        while st.step < end:
-            target = min(end, st.step + chunk)
-            if frame_every:
-                next_frame = (st.step // frame_every + 1) * frame_every
-                target = min(target, next_frame)
-            n = target - st.step
-            samples = np.zeros((n // sched.sample_every + 1, N_SAMPLE_COLS))
-            t0 = time.perf_counter()
-            ns = self.advance(st, n, samples)
-            dt_wall = time.perf_counter() - t0
-            if not (np.isfinite(st.position).all() and np.isfinite(st.velocity).all()):
-                raise SimulationError(f"the state became non-finite near step {st.step} "
-                                      f"(t = {st.step * sched.dt:.6g}): reduce [integrator] dt")
-            log.append(samples[:ns])
-            if (frame_every and st.step % frame_every == 0) or st.step == sched.total_steps:
-                self._frame(traj, st)
-            now = time.perf_counter()
-            if now - last_ckpt >= interval:
-                st.save(ckpt, run_json=self._header_json)
-                self._write_json(self.metadata("running", self._started_from_json(), step=st.step))
-                last_ckpt = now
-            prog.update(st.step)
-            # aim at chunks of about half a second of work
-            if dt_wall > 0:
-                chunk = int(min(max(chunk * min(4.0, 0.5 / dt_wall), 16), 1_000_000))
-
-    def _started_from_json(self) -> str:
+        Raises:
+            SimulationError: another configuration, no usable checkpoint, or outputs damaged
+                before the checkpoint (the message names the file and what to do).
+        """
+        old = self._read_run_json()
+        if old is not None:
+            if canonical_config_json(json.dumps(old.get("config"), default=_json_default)) != self._config_json:
+                where = old.get("config_path")
+                raise _Unrecorded(
+                    f"--resume: {self.run_dir / 'run.json'} holds a run of a different configuration"
+                    + (f" (started from {where})" if where else "")
+                    + ": resume with the configuration the run was started with, or run this one into "
+                      "another --out")
+            self._started = old.get("started") or self._started
+            self._resumes = [r for r in (old.get("resumes") or []) if isinstance(r, dict)]
+        ck = self._load_checkpoint(store)
+        if old is None:
+            try:
+                self._started = json.loads(ck.meta.get("header") or "{}").get("started") or self._started
+            except ValueError:
+                pass
+        st = self.state
         try:
-            return json.loads((self.run_dir / "run.json").read_text())["started"]
-        except (OSError, KeyError, ValueError):
-            return _now()
+            reports = repair_outputs(self.run_dir, st.time, st.step, expected_rows=ck.meta.get("rows"),
+                                     expected_frames=ck.meta.get("frames"), summary_columns=SUMMARY_COLUMNS,
+                                     tensor_columns=TENSOR_COLUMNS)
+        except OutputDamageError as exc:
+            raise SimulationError(f"--resume: {exc}") from None
+        notes = list(ck.warnings)
+        for rep in reports.values():
+            for note in rep.notes:
+                self._warn(note)
+            notes += rep.notes
+        self._resumes.append({"at": _now(), "step": int(st.step), "t": float(st.time), "file": ck.path.name,
+                              "generation": ck.generation, "notes": notes})
+        return reports["stress.csv"].kept
 
-    def _frame(self, traj: TrajectoryWriter, st: State) -> None:
-        t = st.time if self.overdamped else st.step * self.schedule.dt
-        cycle = t / self.flow.period if self.flow.is_oscillatory else 0.0
+    def _check_lock(self, heartbeat: bool = False) -> None:
+        """Raise :class:`RunLockLost` if the run's lock is no longer ours (``heartbeat``: also
+        refresh its time stamp, as at each checkpoint)."""
+        lock = getattr(self, "_lock", None)
+        if lock is None:
+            return
+        ours = lock.heartbeat() if heartbeat else (not lock.lost and _holds_token(lock))
+        if not ours:
+            from rheodem.runlock import lock_status
+
+            st = lock_status(self.run_dir)
+            who = f"taken over by {st.describe()}" if st.held else "removed"
+            raise RunLockLost(f"{lock.path}: the run's lock was {who} while this run held it; stopped at "
+                              f"t = {self.state.time:.6g} (step {self.state.step}) without writing anything more "
+                              "(the other process owns the directory now; the run continues from its last checkpoint)")
+
+    @staticmethod
+    def _close_quietly(traj: TrajectoryWriter) -> None:
+        try:
+            traj.close()
+        except Exception:  # noqa: BLE001 -- on an error path: the file is repaired on resume
+            pass
+
+    def _loop(self, log: StressLog, traj: TrajectoryWriter, store: CheckpointStore,
+              callbacks: Iterable[Callable[[ProgressReport], None]], stop: Callable[[], str | None] | None,
+              stop_at_step: int | None) -> str:
+        st, sch, integ = self.state, self.schedule, self.integrator
+        timer = ProgressTimer("cycle" if sch.oscillatory else "strain", sch.progress(sch.t_end))
+        budget = 16
+        last_ckpt = time.perf_counter()
+        interval = self.cfg["output"]["checkpoint_interval"]
+        while True:
+            if self.stop_reason in ("steady", "cap", "end") or sch.is_done(st.time):
+                if self.stop_reason is None:
+                    self.stop_reason = "cap" if self.until_steady else "end"
+                self._final_frame(traj)
+                self._report(callbacks, timer, finished=True)
+                return "finished"
+            if stop_at_step is not None and st.step >= stop_at_step:
+                self._interruption = {"reason": "stop_at_step"}
+                return "stopped"
+            t_stop = min(sch.t_end, sch.next_frame(st.time))
+            if self.until_steady:
+                t_stop = min(t_stop, sch.next_unit(st.time))
+            steps = budget if stop_at_step is None else min(budget, stop_at_step - st.step)
+            t0 = time.perf_counter()
+            rows = integ.advance(st, t_stop, steps)
+            wall = time.perf_counter() - t0
+            if not (np.isfinite(st.position).all() and np.isfinite(st.velocity).all()):
+                raise SimulationError(f"the state became non-finite near t = {st.time:.6g}: "
+                                      "reduce the time step ([integrator] dt or the step-control tolerances)")
+            self._check_lock()  # never write into a directory another process has taken over
+            log.append(rows)
+            self.monitor.add(rows)
+            if sch.frame_dt > 0 and Schedule.on_grid(st.time, sch.frame_dt) and not sch.is_done(st.time):
+                self._frame(traj)
+            if self.until_steady and Schedule.on_grid(st.time, sch.unit_time) and self.monitor.is_steady():
+                self.stop_reason = "steady"
+            now = time.perf_counter()
+            if now - last_ckpt >= interval:
+                self._save_checkpoint(store)
+                self._write_json(self.metadata("running"))
+                last_ckpt = now
+            self._report(callbacks, timer)
+            reason = stop() if stop is not None else None
+            if reason:
+                signal_name = getattr(stop, "signal", None)
+                self._interruption = ({"reason": "signal", "signal": signal_name} if signal_name else
+                                      {"reason": "request", "signal": None, "request": str(reason)})
+                self._say(f"stopping: {reason} (checkpoint at t = {st.time:.6g}, step {st.step})")
+                return "interrupted"
+            if wall > 0:  # aim at chunks of about CHUNK_SECONDS of work
+                budget = int(min(max(budget * min(4.0, CHUNK_SECONDS / wall), 1), 1_000_000))
+            else:
+                budget = min(budget * 4, 1_000_000)
+
+    def _report(self, callbacks, timer: ProgressTimer, finished: bool = False) -> None:
+        st = self.state
+        r = timer.report(self.schedule.progress(st.time), st.time, st.step, finished)
+        for cb in callbacks:
+            cb(r)
+
+    def _say(self, msg: str) -> None:
+        if not self.quiet:
+            print(msg, flush=True)
+
+    def _read_run_json(self) -> dict[str, Any] | None:
+        """The run.json being resumed, or None (with a warning) when it is missing or damaged:
+        the checkpoint holds the configuration and is checked against it instead."""
+        path = self.run_dir / "run.json"
+        try:
+            meta = json.loads(path.read_text())
+            if not isinstance(meta, dict):
+                raise ValueError("not a JSON object")
+            return meta
+        except FileNotFoundError:
+            why = "is missing"
+        except (OSError, ValueError, UnicodeDecodeError) as exc:
+            why = f"cannot be read ({type(exc).__name__}: {exc})"
+        self._warn(f"{path} {why}; the checkpoint's configuration is checked instead and run.json is written again")
+        return None
+
+    def _frame(self, traj: TrajectoryWriter) -> None:
+        st = self.state
+        t = st.time
+        cycle = t / self.schedule.unit_time if self.schedule.oscillatory else 0.0
         traj.write(st.step, st.position, st.velocity, st.omega, st.unwrapped, t, self.flow.strain(t),
                    st.strain_total, self.flow.rate(t), cycle)
+
+    def _final_frame(self, traj: TrajectoryWriter) -> None:
+        """The last frame, unless one was already written at this time."""
+        last = traj.last_time
+        if last is None or abs(last - self.state.time) > TIME_EPS * self.schedule.sample_dt:
+            self._frame(traj)
 
 
 def run_config_file(path: str | Path, out: str | Path, resume: bool = False, quiet: bool = False) -> Simulation:
     """Load, validate and run a TOML configuration; returns the finished simulation."""
-    cfg = load_config(path)
-    sim = Simulation(cfg, out, config_path=str(Path(path).resolve()), quiet=quiet)
+    sim = Simulation(path, out, quiet=quiet)
     sim.run(resume=resume)
     return sim
 
 
+def _is_resolved(cfg: dict[str, Any]) -> bool:
+    """A dict from :func:`resolve_config` has every section, each fully filled."""
+    from rheodem.config import OPTIONAL_SECTIONS, SCHEMA
+
+    return all(sec in cfg and set(SCHEMA[sec]) <= set(cfg[sec]) for sec in SCHEMA if sec not in OPTIONAL_SECTIONS)
+
+
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def _holds_token(lock: RunLock) -> bool:
+    """The lock file still holds ``lock``'s token (one small read; no time stamp change)."""
+    try:
+        return json.loads(lock.path.read_text()).get("token") == lock.token
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def _json_default(o: Any) -> Any:
@@ -577,7 +630,3 @@ def _json_default(o: Any) -> Any:
     if isinstance(o, float) and math.isinf(o):
         return "inf"
     raise TypeError(f"not JSON serialisable: {type(o)}")
-
-
-def _canonical(cfg: Any) -> str:
-    return json.dumps(cfg, sort_keys=True, default=_json_default)

@@ -1,44 +1,50 @@
 """The simulation state: particle arrays, contact history, neighbour-list bookkeeping.
 
-Everything needed for an exact restart lives here (positions, velocities,
-accelerations, the Verlet list in its order with each pair's tangential spring
-and frictional flag, and the list's displacement bookkeeping), so a checkpoint is
-just this object's arrays.
+Everything every integrator needs for an exact restart lives here (positions and
+velocities at the current time, the Verlet list in its order with each pair's
+tangential spring and frictional flag, and the list's displacement bookkeeping); what
+only one scheme needs (accelerations, its next step, warm starts) is that integrator's
+own checkpoint fields. :meth:`State.to_arrays` / :meth:`State.from_arrays` turn it into
+the flat dictionary a checkpoint stores.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
-from pathlib import Path
+from dataclasses import dataclass, fields
 
 import numpy as np
+
+from rheodem.neighbors import build_pairs
+from rheodem.system import System
+
+_INT_FIELDS = ("step", "rebuilds")
+_FLOAT_FIELDS = ("time", "max_nonaffine", "strain_travel", "strain_total")
 
 
 @dataclass
 class State:
-    """Arrays of a run at one step. Units: a, mu_f, time of the configured rate.
+    """Arrays of a run at time ``time``. Units: a, mu_f, time of the configured rate.
 
     Attributes:
-        step: steps taken; t = step * dt.
+        step: steps taken so far (a count; the clock is ``time``).
+        time: t [time].
         position: (N, 3) in ``[0, L)`` (Lees–Edwards wrapped).
-        velocity, omega: (N, 3) translational [a/time] and angular [1/time] velocities.
-        acceleration, angular_acceleration: (N, 3) of the last force evaluation.
+        velocity, omega: (N, 3) translational [a/time] and angular [1/time] velocities at
+            ``time`` (overdamped: the solution of the force balance at ``time``).
         unwrapped: (N, 3) continuous lab-frame trajectory.
         pair_i, pair_j: Verlet list (int32, i < j, sorted).
         xi: (P, 3) committed tangential spring stretch; frictional: (P,) int8 flags.
         nonaffine: (N, 3) non-affine displacement since the last list build.
         max_nonaffine, strain_travel: list-validity bookkeeping.
         strain_total: integral of |gamma_dot| dt since t = 0.
-        time: t (inertial: step * dt); dt_next: the overdamped integrator's next step.
-        For the overdamped integrator ``velocity``/``omega`` are the last solved ones.
+        rebuilds: neighbour-list builds so far.
     """
 
     step: int
+    time: float
     position: np.ndarray
     velocity: np.ndarray
     omega: np.ndarray
-    acceleration: np.ndarray
-    angular_acceleration: np.ndarray
     unwrapped: np.ndarray
     pair_i: np.ndarray
     pair_j: np.ndarray
@@ -49,39 +55,38 @@ class State:
     strain_travel: float = 0.0
     strain_total: float = 0.0
     rebuilds: int = 0
-    time: float = 0.0
-    dt_next: float = 0.0
-    extra: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
         return self.position.shape[0]
 
-    def save(self, path: str | Path, **meta) -> None:
-        """Write the state atomically (temporary file, then rename) as ``.npz``."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
-        arrays.update({f"meta_{k}": np.asarray(v) for k, v in meta.items()})
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            import os
-            os.fsync(fh.fileno())
-        tmp.replace(path)
+    @classmethod
+    def initial(cls, system: System, rate0: float) -> "State":
+        """Packing positions, affine velocities ``u = gamma_dot(0) (y - y0) e_x``, zero spins,
+        a fresh Verlet list and no contact history (t = 0)."""
+        pos = system.packing.positions.copy()
+        n = len(pos)
+        vel = np.zeros((n, 3))
+        vel[:, 0] = rate0 * (pos[:, 1] - system.y0)
+        b = system.box
+        pi, pj = build_pairs(pos, system.radius, b.lx, b.ly, b.lz, 0.0, system.reach + system.skin)
+        return cls(step=0, time=0.0, position=pos, velocity=vel, omega=np.zeros((n, 3)), unwrapped=pos.copy(),
+                   pair_i=pi, pair_j=pj, xi=np.zeros((len(pi), 3)), frictional=np.zeros(len(pi), np.int8),
+                   nonaffine=np.zeros((n, 3)))
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """All fields as arrays (scalars as 0-d arrays), for a checkpoint."""
+        return {f.name: np.asarray(getattr(self, f.name)) for f in fields(self)}
 
     @classmethod
-    def load(cls, path: str | Path) -> tuple["State", dict]:
-        with np.load(path) as data:
-            kw = {}
-            meta = {}
-            for k in data.files:
-                if k.startswith("meta_"):
-                    meta[k[5:]] = data[k][()]
-                else:
-                    kw[k] = data[k]
-        for k in ("step", "rebuilds"):
-            kw[k] = int(kw[k])
-        for k in ("max_nonaffine", "strain_travel", "strain_total", "time", "dt_next"):
-            kw[k] = float(kw[k])
-        return cls(**kw), meta
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> "State":
+        kw = {}
+        for f in fields(cls):
+            v = arrays[f.name]
+            if f.name in _INT_FIELDS:
+                kw[f.name] = int(v)
+            elif f.name in _FLOAT_FIELDS:
+                kw[f.name] = float(v)
+            else:
+                kw[f.name] = np.array(v)
+        return cls(**kw)

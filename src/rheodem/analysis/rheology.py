@@ -25,7 +25,8 @@ import numpy as np
 from rheodem.analysis.base import Compute, computed_property
 from rheodem.analysis.statistics import BlockAverage, Plateau, block_average, detect_transient, plateau
 
-__all__ = ["Share", "SteadyShearRheology", "OscillatoryShearRheology", "cycle_integrals", "summarize_run"]
+__all__ = ["Share", "SteadyShearRheology", "OscillatoryShearRheology", "cycle_integrals", "oscillatory_plateaus",
+           "summarize_run"]
 
 _CONTRIB = ("stokes", "lubrication", "contact_normal", "contact_tangential", "repulsion", "attraction")
 
@@ -54,6 +55,18 @@ class Share:
     value: float
     err: float
     share: float
+
+
+def oscillatory_plateaus(eta1: np.ndarray, eta2: np.ndarray, gamma_tot: np.ndarray,
+                         window: int) -> tuple[Plateau, Plateau]:
+    """Plateaus of the per-cycle eta' and eta'' over the trailing ``window`` cycles, each with
+    its drift test at the 97.5 % level, so that "both steady" keeps ~95 % overall (Bonferroni).
+
+    This is the steady-state test of ``rheodem analyze`` and of ``[flow] until_steady``.
+    """
+    p1 = plateau(eta1, x=gamma_tot, window=window, level=0.975)
+    p2 = plateau(eta2, x=gamma_tot, window=window, level=0.975)
+    return p1, p2
 
 
 def cycle_integrals(t: np.ndarray, f: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -295,11 +308,8 @@ class OscillatoryShearRheology(Compute):
         n = self._cycle.size
         win = min(self.window, n)
         self._win = win
-        x = self._gamma_tot
-        # two drift tests combine into `steady`: 97.5 % each keeps ~95 % overall (Bonferroni)
-        self._p1 = plateau(self._eta1, x=x, window=win, level=0.975)
-        self._p2 = plateau(self._eta2, x=x, window=win, level=0.975)
-        self._ps = plateau(self._etas, x=x, window=win)
+        self._p1, self._p2 = oscillatory_plateaus(self._eta1, self._eta2, self._gamma_tot, win)
+        self._ps = plateau(self._etas, x=self._gamma_tot, window=win)
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = self._harm[:, 1] / self._harm[:, 0] if nk > 1 else np.full(n, math.nan)
         self._i3 = ratio
@@ -307,6 +317,7 @@ class OscillatoryShearRheology(Compute):
         total = self._p1.mean
         self._budget = {}
         self._budget2 = {}
+        self._eta1_c = {c: scale * integ[:, m, 0] for m, c in enumerate(contribs, start=1)}
         for m, c in enumerate(contribs, start=1):
             e1 = block_average(scale * integ[n - win:, m, 0])
             e2 = block_average(scale * integ[n - win:, m, nk])
@@ -341,6 +352,12 @@ class OscillatoryShearRheology(Compute):
     def eta_double_prime(self) -> np.ndarray:
         """eta'' of each cycle (relative)."""
         return self._eta2
+
+    @computed_property
+    def eta_prime_contributions(self) -> dict[str, np.ndarray]:
+        """Per-cycle eta' of each stress contribution (``sxy_<c>`` columns); they add up to
+        :attr:`eta_prime`."""
+        return dict(self._eta1_c)
 
     @computed_property
     def eta_star(self) -> np.ndarray:

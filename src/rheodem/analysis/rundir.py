@@ -67,25 +67,23 @@ class Snapshot:
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
     """Read a header + numeric rows CSV into ``{column: float64 array}``.
 
-    A trailing line with the wrong number of fields (a row being written) is dropped.
+    A trailing line without its newline (a row being written) is dropped. Uses the
+    multi-threaded pyarrow reader when installed (:func:`rheodem.analysis.cycles.read_stress_columns`).
     """
-    text = path.read_text()
-    lines = text.splitlines()
-    if not lines:
+    from rheodem.analysis.cycles import read_stress_columns
+
+    with path.open() as fh:
+        header = fh.readline()
+    if not header.strip():
         raise RunDirError(f"{path}: empty file (no header)")
-    names = [c.strip() for c in lines[0].split(",")]
-    body = [ln for ln in lines[1:] if ln.strip()]
-    if body and (body[-1].count(",") != len(names) - 1 or not text.endswith("\n")):
-        body = body[:-1]
-    if not body:
-        return {n: np.empty(0) for n in names}
+    names = [c.strip() for c in header.split(",")]
     try:
-        data = np.loadtxt(body, delimiter=",", dtype=np.float64, ndmin=2)
+        data = read_stress_columns(path, names)
     except ValueError as exc:
         raise RunDirError(f"{path}: not a numeric CSV ({exc})") from exc
-    if data.shape[1] != len(names):
-        raise RunDirError(f"{path}: {data.shape[1]} columns but {len(names)} names in the header")
-    return {n: np.ascontiguousarray(data[:, k]) for k, n in enumerate(names)}
+    if set(data) != set(names):
+        raise RunDirError(f"{path}: the header names {len(names)} columns, the rows do not match")
+    return {n: data[n] for n in names}
 
 
 class RunDir:

@@ -1,4 +1,11 @@
-"""``rheodem info DIR``: what a run is and how far it got."""
+"""``rheodem info DIR``: what a run is, how far it got, and whether a process is working on it.
+
+The state line says ``running (pid ... on host, since ...)`` only while a live process
+holds the run directory's lock (:mod:`rheodem.runlock`); otherwise ``stopped (no live
+process; last checkpoint at step N, t = ..., written ...)`` for a run whose ``run.json``
+still says running (killed, crashed, preempted), or the recorded status
+(``interrupted``, ``failed``) with the same note, or ``finished``.
+"""
 
 from __future__ import annotations
 
@@ -16,41 +23,60 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def describe(run_dir: Path) -> dict:
-    """Summary of a run directory (reads run.json and counts the stress rows)."""
+    """Summary of a run directory (reads run.json, the lock and the checkpoint manifest,
+    and counts the stress rows).
+
+    ``status`` is what the run is now: ``"running"`` only while a live process holds the
+    lock, ``"stopped"`` when run.json says running but no live process does, else
+    run.json's status; ``recorded_status`` is run.json's; ``activity`` the one-line
+    description (:func:`rheodem.runlock.describe_activity`); ``lock`` the holder, if any.
+    """
+    from rheodem.runlock import describe_activity, lock_status
+
     meta = json.loads((run_dir / "run.json").read_text())
+    recorded = meta.get("status")
+    lock = lock_status(run_dir)
+    activity = describe_activity(run_dir, recorded)
+    if lock.running:
+        status = "running"
+    elif recorded in (None, "running"):
+        status = "stopped"
+    else:
+        status = recorded
     cfg = meta["config"]
     flow = cfg["flow"]
     integ = meta["integrator"]
     step = meta["progress"]["step"]
     t_now = meta["progress"]["t"]
-    ckpt = run_dir / "checkpoint.npz"
-    if ckpt.exists():
-        import numpy as np
-        with np.load(ckpt) as d:
-            step = int(d["step"])
-            t_now = float(d["time"]) if "time" in d.files else step * integ.get("dt", 0.0)
-    if integ["type"] == "overdamped":
-        t_end = integ["t_end"]
-        unit_time = integ.get("time_per_cycle") or integ.get("time_per_unit_strain")
-    else:
-        t_now = step * integ["dt"]
-        t_end = integ["total_steps"] * integ["dt"]
-        unit_time = (integ["steps_per_cycle"] if flow["type"] == "oscillatory" else integ["steps_per_unit_strain"]) \
-            * integ["dt"]
+    from rheodem.checkpoint import CheckpointStore
+
+    info = CheckpointStore(run_dir).peek()  # the newest generation that opens
+    if info is not None and info.step is not None:
+        step, t_now = info.step, info.time
+    sched = meta["schedule"]
+    t_end = sched["t_end"]
+    unit_time = sched.get("time_per_cycle") or sched.get("time_per_unit_strain")
     rows = 0
     stress = run_dir / "stress.csv"
     if stress.exists():
-        with stress.open() as fh:
-            rows = sum(1 for _ in fh) - 1
+        with stress.open("rb") as fh:  # binary: a damaged tail must not stop `info`
+            rows = max(0, sum(1 for _ in fh) - 1)
     out = {
         "dir": str(run_dir),
-        "status": meta["status"],
+        "status": status,
+        "recorded_status": recorded,
+        "activity": activity,
+        "lock": None if not lock.held else {"host": lock.host, "pid": lock.pid, "owner": lock.owner,
+                                            "started": lock.started, "alive": lock.alive,
+                                            "heartbeat_age": lock.heartbeat_age, "reason": lock.reason},
+        "resumable": meta.get("resumable"),
         "flow": flow["type"],
         "n_particles": meta["system"]["n_particles"],
         "volume_fraction": meta["system"]["volume_fraction"],
         "radii": meta["system"]["radii_species"],
-        "integrator": integ["type"],
+        "integrator": integ["type"] + (f" ({integ['scheme']})" if "scheme" in integ else ""),
         "dt": integ.get("dt", "adaptive"),
+        "stop": meta.get("stop"),
         "checkpoint_step": step,
         "checkpoint_time": t_now,
         "end_time": t_end,
@@ -79,12 +105,17 @@ def main(args: argparse.Namespace) -> int:
     if not (run_dir / "run.json").exists():
         print(f"rheodem info: {run_dir} is not a run directory (no run.json)", file=sys.stderr)
         return 1
-    d = describe(run_dir)
+    try:
+        d = describe(run_dir)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        print(f"rheodem info: cannot read {run_dir / 'run.json'} ({type(exc).__name__}: {exc})", file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps(d, indent=2))
         return 0
     g = d["groups"]
     print(f"run        {d['dir']}  [{d['status']}]  rheodem {d['version']}")
+    print(f"state      {d['activity']}")
     print(f"system     N = {d['n_particles']}, phi = {d['volume_fraction']:.4f}, radii {d['radii']}")
     if d["flow"] == "oscillatory":
         print(f"flow       oscillatory: gamma0 = {d['strain_amplitude']:g}, omega = {d['angular_frequency']:g}")
@@ -99,6 +130,23 @@ def main(args: argparse.Namespace) -> int:
           f"(t = {d['checkpoint_time']:.6g} of {d['end_time']:.6g})")
     print(f"groups     St = {g['stokes_number']:.3g}, stiffness-scaled rate = {g['stiffness_scaled_rate']:.3g}, "
           f"Sr_repl = {g['sr_repl']}")
+    stop = d.get("stop")
+    if stop:
+        if "cycle" in stop:
+            where = f"cycle {stop['cycle']:.0f}" if stop["reason"] in ("steady", "cap", "end") else \
+                f"cycle {stop['cycle']:.3f}"
+        else:
+            where = f"strain {stop['strain']:.4g}"
+        if "step" in stop:
+            where += f" (step {stop['step']}, t = {stop['t']:.6g})"
+        why = {"steady": "steady state reached (drift test over the last "
+                         f"{stop.get('window')} {'cycles' if 'cycle' in stop else 'units of strain'})",
+               "cap": "reached the cap without a steady state", "end": "reached the end",
+               "signal": f"interrupted by {stop.get('signal')}; continue with --resume",
+               "request": f"stop requested ({stop.get('request')}); continue with --resume",
+               "stop_at_step": "stopped at the requested step; continue with --resume"}.get(stop["reason"],
+                                                                                           stop["reason"])
+        print(f"stopped    at {where}: {why}")
     print(f"started    {d['started']}   finished {d['finished']}")
     if d["error"]:
         print(f"error      {d['error']}")

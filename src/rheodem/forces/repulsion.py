@@ -12,6 +12,8 @@ Stresslet ``F r``. Units: F_r [mu_f a^2 / time].
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 
@@ -21,3 +23,19 @@ def repulsion_magnitude(h, abar, f_r, kappa):
     """Signed magnitude along n of the repulsive force on i (negative: pushes i from j)."""
     he = h if h > 0.0 else 0.0
     return -f_r * np.exp(-kappa * he) * abar
+
+
+def repulsion_force_scale(repulsion: dict | None, sr_prefactor: float, reference_rate: float) -> float:
+    """F_r [force] of a resolved ``[repulsion]`` table: given (``force``), or from
+    Sr_repl = b gamma_dot_ref / F_r with b = 6 pi mu a^2 c (``sr``); 0 when repulsion is off.
+
+    Args:
+        repulsion: the ``[repulsion]`` table (``None``: off).
+        sr_prefactor: c of b = 6 pi mu a^2 c (``[groups] sr_prefactor``, 1e-3).
+        reference_rate: gamma_dot (SS) or gamma0 omega (OS) [1/time].
+    """
+    if repulsion is None:
+        return 0.0
+    if repulsion["force"] is not None:
+        return float(repulsion["force"])
+    return 6.0 * math.pi * sr_prefactor * reference_rate / repulsion["sr"]

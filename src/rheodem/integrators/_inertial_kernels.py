@@ -1,4 +1,4 @@
-"""Inertial integrator: the modified velocity-Verlet scheme of the authors' code.
+"""Compiled kernels of the inertial integrator (the authors' modified velocity-Verlet).
 
 One step from t to t+ = t + dt (the same for rotation):
 
@@ -23,33 +23,8 @@ from rheodem.box import wrap_offset, wrap_positions
 from rheodem.flow import rate_at, strain_at
 from rheodem.forces.pairs import N_STATS, pair_forces
 from rheodem.forces.stokes import stokes_drag
-from rheodem.neighbors import build_pairs, list_is_stale
-
-#: Columns of a stress sample row (see docs/OUTPUTS.md).
-SAMPLE_HEAD = ("step", "t", "strain", "strain_total", "rate")
-N_HEAD = len(SAMPLE_HEAD)
-N_SAMPLE_COLS = N_HEAD + 6 * 9 + N_STATS
-
-
-@nb.njit(cache=True)
-def transfer_history(old_i, old_j, old_xi, old_fric, new_i, new_j):
-    """Carry each pair's contact history into a new sorted list (merge join)."""
-    p_new = new_i.shape[0]
-    xi = np.zeros((p_new, 3))
-    fric = np.zeros(p_new, np.int8)
-    a = 0
-    n_old = old_i.shape[0]
-    for b in range(p_new):
-        ib = new_i[b]
-        jb = new_j[b]
-        while a < n_old and (old_i[a] < ib or (old_i[a] == ib and old_j[a] < jb)):
-            a += 1
-        if a < n_old and old_i[a] == ib and old_j[a] == jb:
-            fric[b] = old_fric[a]
-            xi[b, 0] = old_xi[a, 0]
-            xi[b, 1] = old_xi[a, 1]
-            xi[b, 2] = old_xi[a, 2]
-    return xi, fric
+from rheodem.integrators.samples import sample_row
+from rheodem.neighbors import build_pairs, list_is_stale, transfer_history
 
 
 @nb.njit(cache=True)
@@ -66,31 +41,9 @@ def evaluate(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi, fric, xi_
 
 
 @nb.njit(cache=True)
-def sample_row(row, step, t, strain, strain_total, rate, stress, stats, volume, phi):
-    """Fill one stress-sample row: head, 6 contributions x 9 components (/V), stats."""
-    row[0] = step
-    row[1] = t
-    row[2] = strain
-    row[3] = strain_total
-    row[4] = rate
-    stress[0, :, :] = 0.0
-    stress[0, 0, 1] = rate * (1.0 + 2.5 * phi) * volume  # 2 mu E_inf (1 + 2.5 phi), mu = 1
-    stress[0, 1, 0] = stress[0, 0, 1]
-    c = 5
-    for s in range(6):
-        for m in range(3):
-            for n in range(3):
-                row[c] = stress[s, m, n] / volume
-                c += 1
-    for s in range(stats.shape[0]):
-        row[c] = stats[s]
-        c += 1
-
-
-@nb.njit(cache=True)
 def advance_inertial(pos, vel, omg, acc, bet, unwrapped, radius, species, inv_mass, inv_inertia,
                      coef, prm, pair_i, pair_j, xi, fric, nonaffine, max_na, travel, strain_total,
-                     lx, ly, lz, y0, phi, flow_code, flow_amp, flow_omega, dt, step, n_steps,
+                     lx, ly, lz, y0, phi, fp, dt, step, n_steps,
                      sample_every, reach, skin, offset_lag, samples):
     """Advance ``n_steps`` steps from ``step``; write stress samples into ``samples``.
 
@@ -122,14 +75,14 @@ def advance_inertial(pos, vel, omg, acc, bet, unwrapped, radius, species, inv_ma
         t_old = step * dt
         step += 1
         t = step * dt
-        strain_old = strain_at(flow_code, flow_amp, flow_omega, t_old)
-        strain = strain_at(flow_code, flow_amp, flow_omega, t)
+        strain_old = strain_at(fp, t_old)
+        strain = strain_at(fp, t)
         dgamma = strain - strain_old
-        rate = rate_at(flow_code, flow_amp, flow_omega, t)
+        rate = rate_at(fp, t)
         delta = wrap_offset(strain * ly, lx)
         if offset_lag:
             delta_f = wrap_offset(strain_old * ly, lx)
-            image_rate = rate_at(flow_code, flow_amp, flow_omega, t_old)
+            image_rate = rate_at(fp, t_old)
         else:
             delta_f = delta
             image_rate = rate

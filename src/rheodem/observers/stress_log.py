@@ -1,7 +1,12 @@
 """Stress samples -> ``stress.csv`` (summary) and ``stress_tensors.csv`` (full tensors).
 
-Rows are appended chunk by chunk and flushed, so a killed run leaves whole rows.
-See docs/OUTPUTS.md for the columns.
+Rows are appended chunk by chunk, flushed and fsynced before the checkpoint that
+follows them, so every row before a checkpoint is on disk. A kill, a crash or a full
+disk can leave a cut-off or garbage tail after the last checkpoint; on resume
+:func:`rheodem.integrity.repair_outputs` cuts the files back to the checkpoint (and
+refuses damage before it) before :meth:`StressLog.open` appends to them again.
+Write failures (disk full, read-only, permissions) raise
+:class:`rheodem.safeio.OutputError` naming the file. See docs/OUTPUTS.md for the columns.
 """
 
 from __future__ import annotations
@@ -12,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from rheodem.forces.pairs import CONTRIBUTIONS
-from rheodem.integrators.inertial import N_HEAD
+from rheodem.integrators.samples import N_HEAD
+from rheodem.safeio import atomic_write_text, guard_output
 
 COMPONENTS = ("xx", "xy", "xz", "yx", "yy", "yz", "zx", "zy", "zz")
 STAT_COLUMNS = ("n_pairs", "n_contacts", "n_frictional", "mean_overlap", "max_overlap")
@@ -41,43 +47,51 @@ def split_samples(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class StressLog:
-    """Appends stress samples to the two CSV files of a run directory."""
+    """Appends stress samples to the two CSV files of a run directory.
+
+    Attributes:
+        rows: data rows in each file (the same in both), for the checkpoint's record.
+    """
 
     def __init__(self, run_dir: Path):
         self.summary_path = run_dir / "stress.csv"
         self.tensor_path = run_dir / "stress_tensors.csv"
+        self.rows = 0
 
-    def open(self, resume_step: int | None) -> None:
-        """Create the files (fresh run) or drop rows after ``resume_step`` (resume)."""
-        for path, cols in ((self.summary_path, SUMMARY_COLUMNS), (self.tensor_path, TENSOR_COLUMNS)):
-            if resume_step is None or not path.exists():
-                path.write_text(",".join(cols) + "\n")
-            else:
-                _truncate_after(path, resume_step)
+    def open(self, resume: bool = False, rows: int = 0) -> None:
+        """Fresh run (``resume=False``): create both files with their headers. Resume: the
+        files were repaired up to the checkpoint (:func:`rheodem.integrity.repair_outputs`)
+        and hold ``rows`` data rows each; new rows are appended after them (nothing is cut).
+
+        Raises:
+            OutputError: a file cannot be written.
+        """
+        if not resume:
+            for path, cols in ((self.summary_path, SUMMARY_COLUMNS), (self.tensor_path, TENSOR_COLUMNS)):
+                atomic_write_text(path, ",".join(cols) + "\n")
+            self.rows = 0
+        else:
+            for path in (self.summary_path, self.tensor_path):
+                if not path.exists():
+                    raise FileNotFoundError(f"{path}: missing (repair the outputs before opening the log)")
+            self.rows = int(rows)
 
     def append(self, rows: np.ndarray) -> None:
+        """Append sample rows (kernel layout) to both files, flushed and fsynced.
+
+        Raises:
+            OutputError: disk full, read-only or no permission (names the file); the rows
+                of this call may be partly written -- they lie after the last checkpoint and
+                are dropped on resume.
+        """
         if len(rows) == 0:
             return
         summary, tensors = split_samples(rows)
         for path, table in ((self.summary_path, summary), (self.tensor_path, tensors)):
-            with path.open("a") as fh:
-                for r in table:
-                    fh.write(f"{int(r[0])}," + ",".join(f"{v:.16g}" for v in r[1:]) + "\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-
-
-def _truncate_after(path: Path, step: int) -> None:
-    """Keep the header and whole rows with ``step <= step`` (drops a torn last line)."""
-    lines = path.read_text().splitlines(keepends=True)
-    keep = [lines[0]]
-    ncols = lines[0].count(",")
-    for line in lines[1:]:
-        if not line.endswith("\n") or line.count(",") != ncols:
-            break
-        if int(line.split(",", 1)[0]) > step:
-            break
-        keep.append(line)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("".join(keep))
-    tmp.replace(path)
+            text = "".join(f"{int(r[0])}," + ",".join(f"{v:.16g}" for v in r[1:]) + "\n" for r in table)
+            with guard_output(path):
+                with path.open("a") as fh:
+                    fh.write(text)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+        self.rows += len(rows)

@@ -1,8 +1,11 @@
 """Trajectory frames in GSD (HOOMD schema), with the Lees–Edwards strain as box tilt.
 
-See docs/OUTPUTS.md for the frame contents. Frames are flushed as they are
-written; on resume, frames after the checkpoint step are dropped by rewriting
-the file with the frames that precede it.
+See docs/OUTPUTS.md for the frame contents. Frames are appended and flushed as they
+are written (GSD indexes a frame only once it is complete, so a kill or a full disk
+leaves at most an unindexed partial frame). On resume the file has already been cut
+back to the checkpoint by :func:`rheodem.integrity.repair_outputs`; :meth:`open` then
+appends to it (``"r+"``), without copying it. Write failures (disk full, read-only)
+raise :class:`rheodem.safeio.OutputError` naming the file.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import gsd.hoomd
 import numpy as np
 
 from rheodem.box import Box
+from rheodem.safeio import guard_output
 
 
 class TrajectoryWriter:
@@ -27,22 +31,31 @@ class TrajectoryWriter:
         self.species = species
         self.types = [chr(ord("A") + k) for k in range(int(species.max()) + 1)]
         self._file = None
+        #: Time of the last frame in the file (None: no frame yet).
+        self.last_time: float | None = None
+        #: Frames in the file (for the checkpoint's record).
+        self.frames = 0
 
-    def open(self, resume_step: int | None) -> None:
-        if resume_step is not None and self.path.exists():
-            kept = []
-            with gsd.hoomd.open(self.path, "r") as old:
-                for frame in old:
-                    if frame.configuration.step <= resume_step:
-                        kept.append(frame)
-            tmp = self.path.with_name(self.path.name + ".tmp")
-            with gsd.hoomd.open(tmp, "w") as new:
-                for frame in kept:
-                    new.append(frame)
-            tmp.replace(self.path)
-            self._file = gsd.hoomd.open(self.path, "r+")
-        else:
-            self._file = gsd.hoomd.open(self.path, "w")
+    def open(self, resume: bool = False) -> None:
+        """Fresh run: create the file. Resume: append to the repaired file (its frames all
+        lie at or before the checkpoint), or start a fresh one if it is missing (moved
+        aside). :attr:`frames` and :attr:`last_time` describe what the file holds.
+
+        Raises:
+            OutputError: the file cannot be written.
+        """
+        with guard_output(self.path):
+            if resume and self.path.exists():
+                self._file = gsd.hoomd.open(self.path, "r+")
+                self.frames = len(self._file)
+                self.last_time = None
+                if self.frames:
+                    log = self._file[self.frames - 1].log
+                    self.last_time = float(log["rheodem/time"][0]) if "rheodem/time" in log else None
+            else:
+                self._file = gsd.hoomd.open(self.path, "w")
+                self.frames = 0
+                self.last_time = None
 
     def write(self, step: int, position: np.ndarray, velocity: np.ndarray, omega: np.ndarray,
               unwrapped: np.ndarray, t: float, strain: float, strain_total: float, rate: float,
@@ -69,10 +82,19 @@ class TrajectoryWriter:
             # json.loads(bytes(frame.log["rheodem/run_json"]))
             text = json.dumps(self.header, default=str).encode()
             frame.log["rheodem/run_json"] = np.frombuffer(text, dtype=np.uint8).copy()
-        self._file.append(frame)
-        self._file.flush()
+        with guard_output(self.path):
+            self._file.append(frame)
+            self._file.flush()
+        self.frames += 1
+        self.last_time = float(t)
 
     def close(self) -> None:
+        """Close the file (flushes GSD's index).
+
+        Raises:
+            OutputError: the final flush cannot be written.
+        """
         if self._file is not None:
-            self._file.close()
-            self._file = None
+            f, self._file = self._file, None
+            with guard_output(self.path):
+                f.close()

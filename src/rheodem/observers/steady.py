@@ -1,0 +1,118 @@
+"""Steady-state monitor: the per-cycle rheology as the run goes, and ``until_steady``.
+
+OS: every stress sample adds its trapezoid piece to the current cycle's integrals
+``int Sxy cos(wt) dt`` and ``int Sxy sin(wt) dt`` (samples fall on the cycle boundaries),
+so at each cycle end eta' and eta'' of that cycle are known, as ``rheodem analyze``
+computes them. The run is steady when :func:`~rheodem.analysis.rheology.oscillatory_plateaus`
+finds no drift of eta' nor eta'' over the trailing ``window`` cycles.
+
+SS: eta_r = Sxy / gamma_dot of every sample; steady when
+:func:`~rheodem.analysis.statistics.plateau` finds no drift over the trailing ``window``
+units of strain (tested at every unit of strain).
+
+The monitor's arrays go into the checkpoint, so a resumed run takes the same decision.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rheodem.integrators.samples import N_HEAD
+from rheodem.schedule import Schedule
+
+
+def shear_stress(rows: np.ndarray) -> np.ndarray:
+    """Symmetrised total Sxy of sample rows (the ``sxy`` column of stress.csv)."""
+    tens = rows[:, N_HEAD:N_HEAD + 54].reshape(-1, 6, 3, 3).sum(axis=1)
+    return 0.5 * (tens[:, 0, 1] + tens[:, 1, 0])
+
+
+class SteadyStateMonitor:
+    """Per-cycle eta', eta'' (OS) or the eta_r series (SS), and the steady-state test.
+
+    Args:
+        schedule: the run's schedule (cycle length, sample spacing).
+        strain_amplitude, angular_frequency: gamma0, omega (OS; ignored in SS).
+        window: trailing cycles (OS) or units of strain (SS) of the drift test.
+    """
+
+    def __init__(self, schedule: Schedule, strain_amplitude: float | None, angular_frequency: float | None,
+                 window: int):
+        self.schedule = schedule
+        self.window = int(window)
+        self.oscillatory = schedule.oscillatory
+        self.g0 = float(strain_amplitude or 0.0)
+        self.omega = float(angular_frequency or 0.0)
+        self.eta1: list[float] = []
+        self.eta2: list[float] = []
+        self._acc = np.zeros(2)  # running integrals of the current cycle
+        self._last = np.array([math.nan, math.nan])  # (t, sxy) of the previous sample
+        self.ss_strain: list[float] = []
+        self.ss_eta: list[float] = []
+
+    # ------------------------------------------------------------------ updates
+    def add(self, rows: np.ndarray) -> None:
+        """Take the stress samples of a chunk (in time order)."""
+        if len(rows) == 0:
+            return
+        sxy = shear_stress(rows)
+        if not self.oscillatory:
+            self.ss_strain.extend(rows[:, 3].tolist())
+            self.ss_eta.extend((sxy / rows[:, 4]).tolist())
+            return
+        T = self.schedule.unit_time
+        scale = 2.0 / (T * self.g0 * self.omega)
+        for t, s in zip(rows[:, 1], sxy):
+            t0, s0 = self._last
+            if math.isfinite(t0):
+                h = 0.5 * (t - t0)
+                self._acc[0] += h * (s0 * math.cos(self.omega * t0) + s * math.cos(self.omega * t))
+                self._acc[1] += h * (s0 * math.sin(self.omega * t0) + s * math.sin(self.omega * t))
+            self._last[:] = (t, s)
+            if t > 0.0 and Schedule.on_grid(t, T):
+                self.eta1.append(scale * self._acc[0])
+                self.eta2.append(scale * self._acc[1])
+                self._acc[:] = 0.0
+
+    # ------------------------------------------------------------------ test
+    @property
+    def units_done(self) -> float:
+        """Whole cycles (OS) or the accumulated strain (SS) seen so far."""
+        if self.oscillatory:
+            return float(len(self.eta1))
+        return self.ss_strain[-1] if self.ss_strain else 0.0
+
+    def is_steady(self) -> bool:
+        """The drift test of ``rheodem analyze`` over the trailing window."""
+        if self.oscillatory:
+            from rheodem.analysis.rheology import oscillatory_plateaus
+
+            n = len(self.eta1)
+            if n < self.window:
+                return False
+            gamma_tot = 4.0 * self.g0 * np.arange(1, n + 1)
+            p1, p2 = oscillatory_plateaus(np.array(self.eta1), np.array(self.eta2), gamma_tot, self.window)
+            return bool(p1.steady and p2.steady)
+        from rheodem.analysis.statistics import plateau
+
+        if self.units_done < self.window * (1.0 - 1e-9):
+            return False
+        strain = np.array(self.ss_strain)
+        eta = np.array(self.ss_eta)
+        k = int(np.searchsorted(strain, strain[-1] - self.window, side="left"))
+        return bool(plateau(eta[k:], x=strain[k:], window=eta.size - k).steady)
+
+    # ------------------------------------------------------------------ checkpoint
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        return {"eta1": np.array(self.eta1), "eta2": np.array(self.eta2), "acc": self._acc.copy(),
+                "last": self._last.copy(), "ss_strain": np.array(self.ss_strain), "ss_eta": np.array(self.ss_eta)}
+
+    def restore(self, fields: dict[str, np.ndarray]) -> None:
+        self.eta1 = [float(v) for v in fields["eta1"]]
+        self.eta2 = [float(v) for v in fields["eta2"]]
+        self._acc[:] = fields["acc"]
+        self._last[:] = fields["last"]
+        self.ss_strain = [float(v) for v in fields["ss_strain"]]
+        self.ss_eta = [float(v) for v in fields["ss_eta"]]
