@@ -14,7 +14,7 @@ from rheodem.box import Box
 from rheodem.config import resolve_config
 from rheodem.integrators.overdamped.assembly import (S_FREE, S_LUB, S_REP, pair_scratch, pair_status, prepare_step,
                                                      right_hand_side)
-from rheodem.integrators.overdamped.events import _crossings
+from rheodem.integrators.overdamped.crossings import find_crossings as _crossings
 from rheodem.packing import Packing
 from rheodem.simulation import Simulation
 from rheodem.system import System
