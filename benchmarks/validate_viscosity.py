@@ -35,7 +35,6 @@ def mari_fit(phi: float) -> float:
 
 
 def run_one(phi: float, strain: float, discard: float, out: Path, random: bool, shared: Path) -> dict:
-    import numpy as np
 
     from rheodem.analysis.rheology import SteadyShearRheology
     from rheodem.analysis.rundir import RunDir

@@ -79,6 +79,69 @@ def test_driver_contract_restart_samples_frames(tmp_path, kind):
     assert all(np.array_equal(x[2], y[2]) for x, y in zip(a, b))
 
 
+def _protocol(kind: str) -> dict:
+    """A few-second case of each segmented flow (overdamped, Euler)."""
+    base = {"system": {"n_particles": 60, "volume_fraction": 0.40, "size_ratio": 1.4, "seed": 5},
+            "contact": {"friction": 0.5}, "repulsion": {"sr": 0.05},
+            "output": {"checkpoint_interval": 1e9, "stress_samples_per_unit_strain": 400,
+                       "frames_per_unit_strain": 40}}
+    if kind == "stress":
+        base["flow"] = {"type": "stress", "shear_stress": 0.05, "strain": 0.05}
+    elif kind == "reversal":
+        base["flow"] = {"type": "reversal", "shear_rate": 0.01, "pre_strain": 0.03, "strain": 0.03}
+    else:
+        base["flow"] = {"type": "sequence", "segments": [
+            {"shear_rate": 0.01, "strain": 0.02}, {"shear_stress": 0.05, "strain": 0.02},
+            {"shear_stress": -0.05, "strain": 0.0125}, {"shear_stress": 0.0, "duration": 1.0, "samples": 5},
+            {"shear_rate": -0.01, "duration": 2.0}]}
+    return resolve_config(base)
+
+
+@pytest.mark.parametrize("kind", ["stress", "reversal", "sequence"])
+def test_driver_contract_segmented_protocols(tmp_path, kind):
+    """Stress, reversal and sequence flows: every segment's samples on its own grid (time, or
+    accumulated strain under imposed stress) from its start to its end, two rows at each
+    boundary, the strain continuous, the imposed stress met, a frame at every segment start;
+    restart = uninterrupted, byte for byte."""
+    cfg = _protocol(kind)
+    whole = Simulation(cfg, tmp_path / "whole", quiet=True)
+    end = whole.run()
+    sch = whole.schedule
+    s = open_run(tmp_path / "whole").stress
+    seg = s["segment"].astype(int)
+    assert list(np.unique(seg)) == list(range(sch.n_segments))
+    frames = _frames(tmp_path / "whole" / "trajectory.gsd")
+    ftimes = np.array([f[1] for f in frames])
+    for k, spec in enumerate(sch.segments):
+        sel = np.nonzero(seg == k)[0]
+        clock = s["strain_total"][sel] if spec.clock_name == "strain" else s["t"][sel]
+        local = clock - clock[0]
+        m = np.round(local / spec.sample_step)
+        assert np.array_equal(m, np.arange(len(sel))), k
+        assert np.allclose(local, m * spec.sample_step, rtol=1e-12, atol=1e-12 * spec.sample_step), k
+        assert local[-1] == pytest.approx(spec.length, rel=1e-12), k
+        if spec.flow.is_stress:
+            assert np.allclose(s["sxy"][sel], spec.flow.amplitude, rtol=1e-9, atol=1e-12), k
+        else:
+            assert np.all(s["rate"][sel] == spec.flow.amplitude), k
+        if k > 0:  # the boundary: the same time and strain, the new flow
+            assert s["t"][sel[0]] == s["t"][sel[0] - 1] and s["strain"][sel[0]] == s["strain"][sel[0] - 1]
+        assert np.isclose(ftimes, s["t"][sel[0]], rtol=1e-12, atol=0).any(), k
+    assert ftimes[-1] == pytest.approx(s["t"][-1], rel=1e-12)
+    assert np.all(np.diff(s["strain_total"]) >= 0)
+    # stop part-way, resume: the same bytes and the same final state
+    stop = max(end.step // 2, 1)
+    Simulation(cfg, tmp_path / "part", quiet=True).run(stop_at_step=stop)
+    resumed = Simulation(cfg, tmp_path / "part", quiet=True).run(resume=True)
+    for name in ("stress.csv", "stress_tensors.csv"):
+        assert (tmp_path / "whole" / name).read_bytes() == (tmp_path / "part" / name).read_bytes(), name
+    assert np.array_equal(end.position, resumed.position) and np.array_equal(end.velocity, resumed.velocity)
+    assert end.strain == resumed.strain and end.rate == resumed.rate
+    a, b = _frames(tmp_path / "whole" / "trajectory.gsd"), _frames(tmp_path / "part" / "trajectory.gsd")
+    assert [f[:2] for f in a] == [f[:2] for f in b]
+    assert all(np.array_equal(x[2], y[2]) for x, y in zip(a, b))
+
+
 def _until_steady_case(n, phi, sr, cap):
     return resolve_config({
         "system": {"n_particles": n, "volume_fraction": phi, "size_ratio": 1.4, "seed": 3},
@@ -186,6 +249,10 @@ def test_configuration_file_without_axes_says_which_mapping_was_applied(tmp_path
     sim.run()
     meta = json.loads((tmp_path / "r" / "run.json").read_text())
     assert "hlgd" in meta["system"]["configuration_axes"] and "not given" in meta["system"]["configuration_axes"]
+    info = subprocess.run([sys.executable, "-m", "rheodem.cli", "info", str(tmp_path / "r")], capture_output=True,
+                          text=True, check=True).stdout
+    line = next(ln for ln in info.splitlines() if ln.startswith("packing"))
+    assert "hlgd" in line and "not given" in line and "file y -> flow x" in line
     base["system"]["configuration_axes"] = "lfdem"
     sim = Simulation(resolve_config(base), tmp_path / "s", quiet=True)
     assert not any("configuration_axes" in w for w in sim.warnings)

@@ -92,7 +92,6 @@ def test_find_pairs_gaps_across_boundary():
 def test_staleness_bound_catches_a_pair_entering_range():
     """Simulate a pair sheared into range; the list must be declared stale before it enters."""
     skin, cutoff = 0.3, 0.2
-    ly = 20.0
     rc = 2.0 + cutoff
     # i at origin, j at y = 1.0 (below rc in y) far in x; shear brings j toward i
     xj = -(2.0 + cutoff + skin) - 1e-3

@@ -9,7 +9,7 @@ import pytest
 from rheodem.forces.lubrication import coefficient_table
 from rheodem.forces.pairs import N_STATS, pair_forces
 from rheodem.integrators.overdamped.assembly import MODE_STICK, prepare_step, right_hand_side
-from rheodem.integrators.overdamped.solver import (G_ACTIVE, N_GEO, active_pairs, block_preconditioner, pcg,
+from rheodem.integrators.overdamped.solver import (N_GEO, active_pairs, block_preconditioner, pcg,
                                                    resistance_matvec)
 from rheodem.neighbors import build_pairs
 from rheodem.packing import random_packing

@@ -59,7 +59,7 @@ def _rows():
                             r.update(strain_amplitude=g0, angular_frequency=0.1, eta_star=4.0 * sr**slope,
                                      eta_star_err=0.05)
                         else:
-                            r.update(eta_r=6.0, eta_r_err=0.1)
+                            r.update(eta_r=6.0, eta_r_err=0.1, reference_rate=0.01 * (1 + k))
                         for c, v in (("stokes", 2.0), ("lubrication", 3.0), ("contact_normal", 1.0),
                                      ("repulsion", 0.01), ("attraction", -0.01)):
                             r[f"budget_values.{c}.value"] = v

@@ -81,9 +81,28 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                     choices=("hlgd", "lfdem", "rheodem", "xyz", "xzy", "yxz", "yzx", "zxy", "zyx")),
     },
     "flow": {
-        "type": Field("str", "steady", "flow protocol", choices=("steady", "oscillatory")),
-        "shear_rate": Field("float", 0.01, "steady shear rate gamma_dot [1/time]", 0.0, None, lo_open=True),
-        "strain": Field("float", 10.0, "total strain of a steady run", 0.0, None, lo_open=True),
+        "type": Field("str", "steady", "flow protocol: \"steady\" (imposed rate), \"oscillatory\", \"stress\" "
+                                       "(imposed shear stress, overdamped), \"reversal\" (forward shear to "
+                                       "pre_strain, then reversed) or \"sequence\" (the [flow] segments table)",
+                      choices=("steady", "oscillatory", "stress", "reversal", "sequence")),
+        "shear_rate": Field("float", 0.01, "steady shear rate gamma_dot [1/time] (steady; reversal: the forward "
+                                           "rate)", 0.0, None, lo_open=True),
+        "strain": Field("float", 10.0, "total strain of a steady or stress run (accumulated |strain|); reversal: "
+                                       "the strain after the reversal", 0.0, None, lo_open=True),
+        "shear_stress": Field("float", None, "imposed shear stress sigma_xy (stress; reversal: the forward stress) "
+                                             "in [flow] stress_units", 0.0, None, lo_open=True),
+        "stress_units": Field("str", "viscous", "unit of shear_stress (and of the segments' shear_stress): "
+                                                "\"viscous\" = mu_f x (1/time), the code unit, so that the rate "
+                                                "comes out in 1/time; \"repulsion\" = F_r/a^2 (LF_DEM's -s Xr; "
+                                                "needs [repulsion] force); \"critical_load\" = F_CL/a^2 (LF_DEM's "
+                                                "-s Xcl; needs [contact] critical_load > 0)",
+                              choices=("viscous", "repulsion", "critical_load")),
+        "pre_strain": Field("float", None, "reversal: strain gamma_pre of the forward shear before the reversal",
+                            0.0, None, lo_open=True),
+        "segments": Field("segments", None, "sequence: list of tables, one per segment, each with one of "
+                                            "shear_rate [1/time] / shear_stress [stress_units] and one of strain "
+                                            "(accumulated |strain| > 0) / duration [time] > 0; optional samples "
+                                            "(stress rows over the segment) and label"),
         "strain_amplitude": Field("float", REQUIRED, "oscillation strain amplitude gamma0 (oscillatory)",
                                   0.0, 100.0, lo_open=True),
         "angular_frequency": Field("float", REQUIRED, "oscillation angular frequency omega [rad/time]",
@@ -202,6 +221,11 @@ def _check_value(section: str, key: str, field: Field, value: Any) -> Any:
         value = float(value)
         if not math.isfinite(value):
             raise ConfigError(f"{where}: must be {field.describe_range()}, got {value!r}")
+    elif field.kind == "segments":  # checked in detail by _resolve_segments
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: must be a list of tables (segments = [{{shear_rate = 0.01, strain = 5}}, "
+                              f"...] or [[flow.segments]] tables), got {value!r}")
+        return value
     elif field.kind == "bool":
         if not isinstance(value, bool):
             raise ConfigError(f"{where}: must be true or false, got {value!r}")
@@ -296,10 +320,11 @@ def _cross_checks(cfg: dict[str, Any], raw: dict[str, Any], base_dir: Path | Non
         con["kt"] = con["kn"] * 2.0 / 7.0
     flow = cfg["flow"]
     given_flow = raw.get("flow", {})
-    if flow["type"] == "steady":
+    kind = flow["type"]
+    if kind != "oscillatory":
         for key in ("strain_amplitude", "angular_frequency", "cycles", "max_cycles"):
             if key in given_flow:
-                raise ConfigError(f'[flow] {key}: only for type = "oscillatory" (this flow is "steady")')
+                raise ConfigError(f'[flow] {key}: only for type = "oscillatory" (this flow is "{kind}")')
         flow["strain_amplitude"] = flow["angular_frequency"] = flow["cycles"] = None
         length, cap = "strain", "max_strain"
     else:
@@ -309,6 +334,10 @@ def _cross_checks(cfg: dict[str, Any], raw: dict[str, Any], base_dir: Path | Non
                                   "give strain_amplitude, angular_frequency, cycles)")
         flow["shear_rate"] = flow["strain"] = None
         length, cap = "cycles", "max_cycles"
+    _check_protocol(cfg, given_flow)
+    if kind in PROTOCOL_FLOWS and cfg["integrator"]["type"] != "overdamped":
+        raise ConfigError(f'[integrator] type: "{cfg["integrator"]["type"]}" follows steady and oscillatory shear '
+                          f'only; a "{kind}" flow needs type = "overdamped"')
     _check_until_steady(cfg, given_flow, length, cap)
     _resolve_scheme(cfg)
     if "repulsion" in cfg:
@@ -317,12 +346,132 @@ def _cross_checks(cfg: dict[str, Any], raw: dict[str, Any], base_dir: Path | Non
             raise ConfigError("[repulsion]: give exactly one of 'force' (F_r > 0) or 'sr' (Sr_repl > 0)")
 
 
+#: Flow types built from segments (the overdamped integrator, Euler steps for stress control).
+PROTOCOL_FLOWS = ("stress", "reversal", "sequence")
+#: Keys of one [flow] segments entry.
+SEGMENT_KEYS = ("shear_rate", "shear_stress", "strain", "duration", "samples", "label")
+
+
+def _check_protocol(cfg: dict[str, Any], given_flow: dict[str, Any]) -> None:
+    """The keys of the stress, reversal and sequence flows (before any work, naming the key)."""
+    flow = cfg["flow"]
+    kind = flow["type"]
+    if kind in ("steady", "oscillatory"):
+        for key in ("shear_stress", "pre_strain", "segments", "stress_units"):
+            if key in given_flow:
+                raise ConfigError(f'[flow] {key}: only for type = "stress", "reversal" or "sequence" '
+                                  f'(this flow is "{kind}")')
+        return
+    if kind == "stress":
+        for key in ("shear_rate", "pre_strain", "segments"):
+            if key in given_flow:
+                why = ("the rate is an output of a stress-controlled run; give shear_stress" if key == "shear_rate"
+                       else 'not used with type = "stress"')
+                raise ConfigError(f"[flow] {key}: {why}")
+        if flow["shear_stress"] is None:
+            raise ConfigError('[flow] shear_stress: required for type = "stress" (the imposed shear stress in '
+                              f"[flow] stress_units; {SCHEMA['flow']['shear_stress'].describe_range()})")
+        flow["shear_rate"] = None
+    elif kind == "reversal":
+        if "segments" in given_flow:
+            raise ConfigError('[flow] segments: not used with type = "reversal" (use type = "sequence")')
+        if flow["pre_strain"] is None:
+            raise ConfigError('[flow] pre_strain: required for type = "reversal" (the strain gamma_pre of the '
+                              "forward shear before the reversal; a float in (0, inf))")
+        if "shear_rate" in given_flow and "shear_stress" in given_flow:
+            raise ConfigError('[flow] shear_stress: give either shear_rate (rate-controlled reversal) or '
+                              "shear_stress (stress-controlled reversal), not both")
+        if flow["shear_stress"] is not None:
+            flow["shear_rate"] = None
+    else:  # sequence
+        for key in ("shear_rate", "shear_stress", "strain", "pre_strain"):
+            if key in given_flow:
+                raise ConfigError(f'[flow] {key}: not used with type = "sequence" (each entry of [flow] '
+                                  "segments gives its own rate or stress and length)")
+        flow["shear_rate"] = flow["strain"] = None
+        flow["segments"] = _resolve_segments(flow["segments"])
+    if flow["shear_stress"] is None and "stress_units" in given_flow and not (
+            kind == "sequence" and any(s["shear_stress"] is not None for s in flow["segments"])):
+        raise ConfigError("[flow] stress_units: only with an imposed shear stress")
+    units = flow["stress_units"]
+    has_stress = flow["shear_stress"] is not None or (
+        kind == "sequence" and any(s["shear_stress"] is not None for s in flow["segments"]))
+    if has_stress and units == "repulsion":
+        rep = cfg.get("repulsion")
+        if rep is None or rep["force"] is None:
+            raise ConfigError('[repulsion] force: required with [flow] stress_units = "repulsion" (the stress is '
+                              "given in units of F_r/a^2; [repulsion] sr would set F_r from the rate, which a "
+                              "stress-controlled run does not impose)")
+    if has_stress and units == "critical_load" and not cfg["contact"]["critical_load"] > 0:
+        raise ConfigError('[contact] critical_load: must be > 0 with [flow] stress_units = "critical_load" (the '
+                          "stress is given in units of F_CL/a^2)")
+    if cfg.get("repulsion") is not None and cfg["repulsion"]["sr"] is not None and has_stress and units != "viscous":
+        raise ConfigError("[repulsion] sr: not with a stress in force units; give [repulsion] force")
+
+
+def _resolve_segments(segments: list[Any]) -> list[dict[str, Any]]:
+    """Validate the [flow] segments table of a sequence; every entry gets every key."""
+    if not segments:
+        raise ConfigError('[flow] segments: required for type = "sequence" (a list of tables: shear_rate or '
+                          "shear_stress, and strain or duration)")
+    out = []
+    for k, seg in enumerate(segments):
+        where = f"[flow] segments[{k}]"
+        if not isinstance(seg, dict):
+            raise ConfigError(f"{where}: must be a table (e.g. {{shear_rate = 0.01, strain = 5}}), got {seg!r}")
+        for key in seg:
+            if key not in SEGMENT_KEYS:
+                raise _unknown(f"key in {where}", key, list(SEGMENT_KEYS))
+        if ("shear_rate" in seg) == ("shear_stress" in seg):
+            raise ConfigError(f"{where}: give exactly one of shear_rate [1/time] or shear_stress [stress_units]")
+        if ("strain" in seg) == ("duration" in seg):
+            raise ConfigError(f"{where}: give exactly one of strain (accumulated |strain|) or duration [time]")
+        r = {key: None for key in SEGMENT_KEYS}
+        for key in ("shear_rate", "shear_stress", "strain", "duration"):
+            if key in seg:
+                v = seg[key]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise ConfigError(f"{where}.{key}: must be a finite number, got {v!r}")
+                r[key] = float(v)
+        for key in ("strain", "duration"):
+            if r[key] is not None and not r[key] > 0:
+                raise ConfigError(f"{where}.{key}: must be > 0 (a zero-length segment), got {r[key]!r}")
+        if r["strain"] is not None and (r["shear_rate"] == 0.0 or r["shear_stress"] == 0.0):
+            what = "shear_rate" if r["shear_rate"] is not None else "shear_stress"
+            raise ConfigError(f"{where}.{what}: a segment of given strain needs a nonzero rate or stress "
+                              "(give a duration for rest or recovery)")
+        if "samples" in seg:
+            v = seg["samples"]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"{where}.samples: must be an int >= 1 (stress rows over the segment), got {v!r}")
+            r["samples"] = int(v)
+        if "label" in seg:
+            if not isinstance(seg["label"], str):
+                raise ConfigError(f"{where}.label: must be a string, got {seg['label']!r}")
+            r["label"] = seg["label"]
+        out.append(r)
+    return out
+
+
+def imposed_stress_unit(cfg: dict[str, Any]) -> float:
+    """The stress (code units mu_f/time) of one unit of [flow] stress_units."""
+    units = cfg["flow"].get("stress_units") or "viscous"
+    if units == "repulsion":
+        return float(cfg["repulsion"]["force"])
+    if units == "critical_load":
+        return float(cfg["contact"]["critical_load"])
+    return 1.0
+
+
 def _check_until_steady(cfg: dict[str, Any], given_flow: dict[str, Any], length: str, cap: str) -> None:
     """until_steady needs a cap (max_cycles / max_strain) at least as long as the analysis window;
     then the cap is the run length and the fixed length key is not used."""
     flow = cfg["flow"]
     window = cfg["analysis"]["window"]
     unit = "cycles" if length == "cycles" else "units of strain"
+    if flow["until_steady"] and flow["type"] in ("reversal", "sequence"):
+        raise ConfigError(f'[flow] until_steady: only for steady, oscillatory and stress flows (a "{flow["type"]}" '
+                          "runs its segments to their ends)")
     if not flow["until_steady"]:
         if cap in given_flow:
             raise ConfigError(f"[flow] {cap}: only with until_steady = true (the run length is [flow] {length})")
@@ -347,8 +496,21 @@ DEFAULT_CG_TOLERANCE = {"heun_events": 1.0e-4, "heun": 1.0e-6, "euler": 1.0e-6}
 def _resolve_scheme(cfg: dict[str, Any]) -> None:
     """Resolve ``scheme = "auto"`` and the scheme's default strain step (recorded as used)."""
     integ = cfg["integrator"]
+    kind = cfg["flow"]["type"]
     if integ["scheme"] == "auto":
-        integ["scheme"] = "heun_events" if cfg["flow"]["type"] == "oscillatory" else "euler"
+        integ["scheme"] = "heun_events" if kind == "oscillatory" else "euler"
+    if kind in PROTOCOL_FLOWS and integ["type"] == "overdamped":
+        if integ["scheme"] == "heun_events":
+            raise ConfigError(f'[integrator] scheme: "heun_events" follows steady and oscillatory shear only; a '
+                              f'"{kind}" flow runs with "euler" (or "auto") or, without imposed stress, "heun"')
+        stress = cfg["flow"]["shear_stress"] is not None or (
+            kind == "sequence" and any(s["shear_stress"] is not None for s in cfg["flow"]["segments"]))
+        if stress and integ["scheme"] == "heun":
+            raise ConfigError('[integrator] scheme: imposed stress is integrated with Euler steps (the rate is '
+                              'solved at each step, LF_DEM\'s method); set scheme = "euler" or "auto"')
+        if stress and not integ["adaptive"]:
+            raise ConfigError("[integrator] adaptive: imposed stress needs adaptive steps (the step lands on "
+                              "strains; a fixed dt cannot)")
     if integ["max_strain_step"] is None:
         integ["max_strain_step"] = DEFAULT_MAX_STRAIN_STEP[integ["scheme"]]
     if integ["cg_tolerance"] is None:

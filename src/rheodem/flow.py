@@ -1,11 +1,15 @@
-"""Imposed flow protocols: steady shear and oscillatory shear.
+"""Imposed flow protocols: steady shear, oscillatory shear and imposed shear stress.
 
 Steady (SS): gamma(t) = gamma0_seg + gamma_dot (t - t0), rate gamma_dot. Oscillatory (OS):
 gamma(t) = gamma0 sin(omega t), rate gamma0 omega cos(omega t) (so OS starts at zero strain
-with the largest rate). The kernels take the protocol as a small float vector
+with the largest rate). Imposed stress (``STRESS``, amplitude = the target Sigma_xy in code
+units mu_f/time): the rate is solved at every step from the force balance, so the strain is
+not a function of time: the overdamped kernel integrates it (``State.strain``), starting from
+``strain0`` at ``t0``. The kernels take the protocol as a small float vector
 ``(code, amplitude, omega, t0, strain0)`` (:meth:`Flow.params`, layout ``F_*``), so that a
-protocol made of segments (a rate step, a reversal) is a sequence of such vectors whose
-strains join continuously.
+protocol made of segments (a rate step, a reversal, a creep test) is a sequence of such
+vectors whose strains join continuously (:mod:`rheodem.schedule` builds the segments; the
+driver gives the integrator each one with ``t0``, ``strain0`` where the previous one ended).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import numpy as np
 
 STEADY = 0
 OSCILLATORY = 1
+STRESS = 2
 
 #: Layout of the flow parameter vector passed to the kernels.
 F_CODE, F_AMP, F_OMEGA, F_T0, F_STRAIN0 = range(5)
@@ -27,26 +32,51 @@ N_FLOW = 5
 
 @nb.njit(cache=True, inline="always")
 def strain_at(fp, t):
-    """Lees–Edwards strain gamma(t) of the flow vector ``fp``."""
+    """Lees–Edwards strain gamma(t) of the flow vector ``fp`` (imposed stress: ``strain0``, the
+    strain at the segment start; the kernel integrates the rest)."""
     if fp[F_CODE] == STEADY:
         return fp[F_STRAIN0] + fp[F_AMP] * (t - fp[F_T0])
+    if fp[F_CODE] == STRESS:
+        return fp[F_STRAIN0]
     return fp[F_STRAIN0] + fp[F_AMP] * np.sin(fp[F_OMEGA] * (t - fp[F_T0]))
 
 
 @nb.njit(cache=True, inline="always")
 def rate_at(fp, t):
-    """Shear rate gamma_dot(t) [1/time] of the flow vector ``fp``."""
+    """Shear rate gamma_dot(t) [1/time] of the flow vector ``fp`` (imposed stress: 0, the rate is
+    solved)."""
     if fp[F_CODE] == STEADY:
         return fp[F_AMP]
+    if fp[F_CODE] == STRESS:
+        return 0.0
     return fp[F_AMP] * fp[F_OMEGA] * np.cos(fp[F_OMEGA] * (t - fp[F_T0]))
 
 
-def reference_rate(flow: dict[str, Any]) -> float:
-    """The rate that sets the force scales of a resolved ``[flow]`` table: gamma_dot (steady)
-    or gamma0 * omega (oscillatory, the largest rate) [1/time]."""
-    if flow["type"] == "oscillatory":
+def reference_rate(flow: dict[str, Any], cfg: dict[str, Any] | None = None) -> float:
+    """The rate that sets the force scales of a resolved ``[flow]`` table [1/time]: gamma_dot
+    (steady, reversal), gamma0 * omega (oscillatory, the largest rate); under imposed stress
+    sigma / mu_f (the rate of the solvent alone at that stress, an upper bound of the
+    suspension's rate sigma / (mu_f eta_r)); a sequence: the largest |rate| of its rate
+    segments, else sigma / mu_f of its largest |stress|. ``cfg`` (the whole configuration) is
+    needed for a stress given in force units ([flow] stress_units)."""
+    kind = flow["type"]
+    if kind == "oscillatory":
         return float(flow["strain_amplitude"] * flow["angular_frequency"])
-    return float(flow["shear_rate"])
+    if kind in ("steady", "reversal") and flow.get("shear_rate") is not None:
+        return float(flow["shear_rate"])
+    unit = 1.0
+    if flow.get("stress_units", "viscous") != "viscous":
+        if cfg is None:
+            raise ValueError("reference_rate: a stress in force units needs the whole configuration")
+        from rheodem.config import imposed_stress_unit
+
+        unit = imposed_stress_unit(cfg)
+    if kind == "sequence":
+        rates = [abs(s["shear_rate"]) for s in flow["segments"] if s["shear_rate"] is not None]
+        if rates and max(rates) > 0:
+            return float(max(rates))
+        return float(max(abs(s["shear_stress"]) for s in flow["segments"]) * unit)
+    return float(flow["shear_stress"]) * unit
 
 
 @dataclass(frozen=True)
@@ -64,14 +94,29 @@ class Flow:
     strain0: float = 0.0
 
     @classmethod
-    def from_config(cls, flow: dict) -> "Flow":
+    def from_config(cls, flow: dict, cfg: dict | None = None) -> "Flow":
+        """The flow of a resolved ``[flow]`` table; for a stress, reversal or sequence flow, the
+        flow of its first segment (:func:`rheodem.schedule.protocol_segments`)."""
         if flow["type"] == "oscillatory":
             return cls(OSCILLATORY, float(flow["strain_amplitude"]), float(flow["angular_frequency"]))
-        return cls(STEADY, float(flow["shear_rate"]))
+        if flow["type"] == "steady":
+            return cls(STEADY, float(flow["shear_rate"]))
+        from rheodem.schedule import protocol_segments
+
+        return protocol_segments(cfg if cfg is not None else {"flow": flow})[0].flow
 
     @property
     def is_oscillatory(self) -> bool:
         return self.code == OSCILLATORY
+
+    @property
+    def is_stress(self) -> bool:
+        """Imposed shear stress (the rate is solved; the strain is integrated)."""
+        return self.code == STRESS
+
+    def starting(self, t0: float, strain0: float) -> "Flow":
+        """This flow as a segment that starts at time ``t0`` from strain ``strain0``."""
+        return Flow(self.code, self.amplitude, self.omega, float(t0), float(strain0))
 
     @property
     def period(self) -> float:
@@ -80,7 +125,7 @@ class Flow:
 
     @property
     def reference_rate(self) -> float:
-        """gamma0 omega (OS) or gamma_dot (SS) [1/time]."""
+        """gamma0 omega (OS), gamma_dot (SS) or sigma / mu_f (imposed stress) [1/time]."""
         return abs(self.amplitude * self.omega) if self.is_oscillatory else abs(self.amplitude)
 
     def params(self) -> np.ndarray:

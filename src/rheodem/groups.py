@@ -25,12 +25,12 @@ STIFFNESS_LIMIT = 1e-4
 
 def repulsion_force(cfg: dict[str, Any]) -> float:
     """F_r [force] of a resolved configuration (0 without repulsion)."""
-    return repulsion_force_scale(cfg.get("repulsion"), cfg["groups"]["sr_prefactor"], reference_rate(cfg["flow"]))
+    return repulsion_force_scale(cfg.get("repulsion"), cfg["groups"]["sr_prefactor"], reference_rate(cfg["flow"], cfg))
 
 
 def derived_groups(cfg: dict[str, Any]) -> dict[str, Any]:
     """Dimensionless groups of a resolved configuration (a = 1, mu = 1)."""
-    rate = reference_rate(cfg["flow"])
+    rate = reference_rate(cfg["flow"], cfg)
     rho = cfg["integrator"]["density"]
     kn = cfg["contact"]["kn"]
     f_cl = cfg["contact"]["critical_load"]

@@ -7,6 +7,8 @@ gaps in units of the small radius a.
 
 from __future__ import annotations
 
+from typing import Any
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -21,7 +23,7 @@ from rheodem.analysis.rheology import OscillatoryShearRheology, SteadyShearRheol
 from rheodem.analysis.rundir import Snapshot  # noqa: E402
 
 __all__ = ["plot_stress_signal", "plot_viscoelastic", "plot_lissajous", "plot_budget",
-           "plot_gap_histogram", "plot_clusters_3d"]
+           "plot_gap_histogram", "plot_clusters_3d", "draw_clusters_3d"]
 
 _LABELS = {"stokes": "Stokes", "lubrication": "lubrication", "contact_normal": "contact (normal)",
            "contact_tangential": "contact (tangential)", "repulsion": "repulsion", "attraction": "attraction"}
@@ -130,9 +132,18 @@ def plot_clusters_3d(snapshot: Snapshot, clusters: Hydroclusters, max_colored: i
     """
     fig = plt.figure(figsize=(5.5, 5.5), layout="constrained")
     ax = fig.add_subplot(projection="3d")
+    draw_clusters_3d(ax, snapshot, clusters, max_colored)
+    span = "spanning" if clusters.spans else "no spanning cluster"
+    ax.set_title(f"hydroclusters: {clusters.n_clusters}, largest {100 * clusters.largest_cluster_fraction:.0f} % "
+                 f"({span})", fontsize=9)
+    return fig
+
+
+def draw_clusters_3d(ax: Any, snapshot: Snapshot, clusters: Hydroclusters, max_colored: int = 20) -> None:
+    """Draw the particles of ``snapshot`` on a 3-D axes, coloured by hydrocluster (noise grey),
+    brought into the Lees–Edwards cell [0, L)."""
     box = snapshot.box
     p = snapshot.positions.copy()
-    # bring into the Lees–Edwards cell [0, L) for display
     k = np.floor(p[:, 1] / box.ly)
     p[:, 1] -= k * box.ly
     p[:, 0] -= k * box.offset(snapshot.strain)
@@ -156,7 +167,3 @@ def plot_clusters_3d(snapshot: Snapshot, clusters: Hydroclusters, max_colored: i
     ax.set_ylabel("y (gradient)")
     ax.set_zlabel("z (vorticity)")
     ax.set_box_aspect((box.lx, box.ly, box.lz))
-    span = "spanning" if clusters.spans else "no spanning cluster"
-    ax.set_title(f"hydroclusters: {clusters.n_clusters}, largest {100 * clusters.largest_cluster_fraction:.0f} % "
-                 f"({span})", fontsize=9)
-    return fig

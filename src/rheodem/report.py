@@ -31,11 +31,14 @@ __all__ = ["write_report", "figures"]
 def figures(res: RunAnalysis) -> dict[str, Any]:
     """Figures of an analysis: ``{file stem: matplotlib Figure}`` in report order."""
     rh = res.rheology
-    figs: dict[str, Any] = {"stress_signal": plots.plot_stress_signal(res.run.stress, rh)}
+    figs: dict[str, Any] = {}
+    if rh is not None:  # a sequence of zero-rate or zero-stress segments has none
+        figs["stress_signal"] = plots.plot_stress_signal(res.run.stress, rh)
     if isinstance(rh, OscillatoryShearRheology):
         figs["viscoelastic"] = plots.plot_viscoelastic(rh)
         figs["lissajous"] = plots.plot_lissajous(rh)
-    figs["budget"] = plots.plot_budget(rh)
+    if rh is not None:
+        figs["budget"] = plots.plot_budget(rh)
     if res.gaps is not None:
         figs["gap_histogram"] = plots.plot_gap_histogram(res.gaps)
     if res.clusters is not None and res.last_snapshot is not None:

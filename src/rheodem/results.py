@@ -64,7 +64,24 @@ class RunResults(RunDir):
         if self.oscillatory:
             w = window or self.config.get("analysis", {}).get("window", 10)
             return OscillatoryShearRheology(self.strain_amplitude, self.angular_frequency, window=w).compute(self.stress)
+        if self.flow in ("reversal", "sequence"):
+            from rheodem.analysis.protocol import SegmentStatistics
+
+            return SegmentStatistics(self.segment_meta).compute(self.budget_stress())
         return SteadyShearRheology().compute(self.stress)
+
+    def segments_frame(self):
+        """Stress, reversal and sequence runs: one row per segment (``index``, ``label``,
+        ``control``, the imposed ``shear_rate`` or ``shear_stress``, ``t0``, ``t1``, strains,
+        ``mean_rate``, ``mean_stress``, ``eta_r``, ``eta_r_err``, ``rate``, ``rate_err``)."""
+        import pandas as pd
+
+        from rheodem.analysis.protocol import SegmentStatistics
+
+        if not self.segmented:
+            raise ValueError(f"{self.path}: a {self.flow} run has no segments")
+        stats = SegmentStatistics(self.segment_meta).compute(self.budget_stress())
+        return pd.DataFrame([r.to_dict() for r in stats.results])
 
     def cycles_frame(self):
         """Per-cycle rheology of an OS run as a DataFrame: ``cycle`` (1-based), ``gamma_tot``

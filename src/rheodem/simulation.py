@@ -12,11 +12,16 @@ decision to stop. Order of one run (:meth:`Simulation.run`):
    (:mod:`rheodem.checkpoint`) and cuts the appended outputs back to it
    (:func:`rheodem.integrity.repair_outputs`), refusing damage before it with a message
    naming the file and what to do; then ``run.json``;
-2. repeat until the end: the next stop is the earliest of the end, the next frame and
-   (when ``until_steady``) the next cycle or unit of strain; ``integrator.advance`` runs one
-   compiled chunk towards it within a work budget sized to about half a second; its stress
-   samples go to the log and the steady-state monitor; a frame is written when its time is
-   reached; the steady test runs at each cycle (unit of strain); a checkpoint every
+2. repeat until the end: the next stop is the earliest of the end (of the current segment),
+   the next frame and (when ``until_steady``) the next cycle or unit of strain;
+   ``integrator.advance`` runs one compiled chunk towards it within a work budget sized to
+   about half a second; when a segment of a stress, reversal or sequence protocol has ended,
+   the next one is entered where it ended (``Schedule.enter_segment``,
+   ``integrator.begin_segment``: its first sample, at the same time as the last one of the
+   segment before) in the same iteration, so a checkpoint never falls between the two; its
+   stress samples go to the log (with the segment index as a last column for protocols) and
+   the steady-state monitor; a frame is written when its time (or strain) is reached and at
+   every segment start; the steady test runs at each cycle (unit of strain); a checkpoint every
    ``checkpoint_interval`` wall seconds (after checking that the lock is still ours);
    progress to the callbacks; a stop request (signal, callback) ends the loop after the
    chunk;
@@ -57,7 +62,7 @@ from rheodem.integrators import integrator_class
 from rheodem.integrity import OutputDamageError, repair_outputs
 from rheodem.observers.progress import ProgressPrinter, ProgressReport, ProgressTimer
 from rheodem.observers.steady import SteadyStateMonitor
-from rheodem.observers.stress_log import SUMMARY_COLUMNS, TENSOR_COLUMNS, StressLog
+from rheodem.observers.stress_log import TENSOR_COLUMNS, StressLog
 from rheodem.observers.trajectory import TrajectoryWriter
 from rheodem.runlock import RunLock
 from rheodem.safeio import OutputError, atomic_write_text, check_writable
@@ -115,7 +120,7 @@ class Simulation:
         self.run_dir = Path(run_dir)
         self.config_path = config_path
         self.quiet = quiet
-        self.flow = Flow.from_config(cfg["flow"])
+        self.flow = Flow.from_config(cfg["flow"], cfg)
         self.system = System.from_config(cfg)
         cls = integrator_class(cfg)
         self.schedule: Schedule = cls.quantize(cfg, make_schedule(cfg, self.flow))
@@ -154,6 +159,23 @@ class Simulation:
         t_now = st.time if st is not None else 0.0
         unit = "cycle" if sch.oscillatory else "strain"
         counts = np.bincount(s.species)
+        if sch.segmented:
+            schedule = {"segments": [seg.describe() for seg in sch.segments], "frames_at_segment_starts": True,
+                        "progress_unit": sch.progress_label}
+            done = sch.progress_of(st) if st is not None else 0.0
+            progress = {"step": st.step if st is not None else 0, "t": t_now,
+                        "fraction": done / sch.progress_end if sch.progress_end else 1.0,
+                        "segment": st.segment if st is not None else 0,
+                        "strain": st.strain_total if st is not None else 0.0}
+            if sch.progress_label == "segment":
+                progress["segments"] = done
+        else:
+            schedule = {"t_end": sch.t_end, "sample_dt": sch.sample_dt, "frame_dt": sch.frame_dt,
+                        ("time_per_cycle" if sch.oscillatory else "time_per_unit_strain"): sch.unit_time,
+                        "frames_at_cycle_starts": sch.oscillatory}
+            progress = {"step": st.step if st is not None else 0, "t": t_now,
+                        "fraction": t_now / sch.t_end if sch.t_end else 1.0,
+                        unit + ("s" if sch.oscillatory else ""): sch.progress(t_now)}
         return {
             "rheodem_version": __version__,
             "status": status,
@@ -175,12 +197,8 @@ class Simulation:
                 "zero_velocity_height": s.y0,
             },
             "integrator": self.integrator.metadata(),
-            "schedule": {"t_end": sch.t_end, "sample_dt": sch.sample_dt, "frame_dt": sch.frame_dt,
-                         ("time_per_cycle" if sch.oscillatory else "time_per_unit_strain"): sch.unit_time,
-                         "frames_at_cycle_starts": sch.oscillatory},
-            "progress": {"step": st.step if st is not None else 0, "t": t_now,
-                         "fraction": t_now / sch.t_end if sch.t_end else 1.0,
-                         unit + ("s" if sch.oscillatory else ""): sch.progress(t_now)},
+            "schedule": schedule,
+            "progress": progress,
             "stop": self._stop_record(status),
             "checkpoint": getattr(self, "_last_checkpoint", None),
             "resumable": self._resumable(status),
@@ -205,9 +223,10 @@ class Simulation:
             rec = {"reason": self.stop_reason}
         else:
             return None
-        key = "cycle" if self.schedule.oscillatory else "strain"
+        sch = self.schedule
+        key = "cycle" if sch.oscillatory else ("strain" if not sch.segmented else sch.progress_label)
         rec.update({"step": int(self.state.step), "t": float(self.state.time),
-                    key: self.schedule.progress(self.state.time),
+                    key: sch.progress_of(self.state),
                     "until_steady": self.until_steady, "window": self.cfg["analysis"]["window"]})
         return rec
 
@@ -357,7 +376,7 @@ class Simulation:
             self._lock_takeover = f"{lock.took_over.describe()}: {lock.took_over.reason}"
             self._warn(f"{self.run_dir}: took over the stale lock of {self._lock_takeover}")
         store = CheckpointStore(self.run_dir, config_json=self._config_json)
-        self._log = log = StressLog(self.run_dir)
+        self._log = log = StressLog(self.run_dir, extra_columns=("segment",) if self.schedule.segmented else ())
         callbacks: list[Callable[[ProgressReport], None]] = [] if self.quiet else [ProgressPrinter()]
         if progress is not None:
             callbacks.append(progress)
@@ -386,8 +405,8 @@ class Simulation:
                 log.open()
                 traj.open()
                 rows = self._start_rows
-                log.append(rows)
-                self.monitor.add(rows)
+                log.append(rows, **self._segment_column(rows))
+                self._monitor_add(rows)
                 self._frame(traj)
                 self._save_checkpoint(store)
             self._write_json(self.metadata("running"))
@@ -467,7 +486,7 @@ class Simulation:
         st = self.state
         try:
             reports = repair_outputs(self.run_dir, st.time, st.step, expected_rows=ck.meta.get("rows"),
-                                     expected_frames=ck.meta.get("frames"), summary_columns=SUMMARY_COLUMNS,
+                                     expected_frames=ck.meta.get("frames"), summary_columns=self._log.columns,
                                      tensor_columns=TENSOR_COLUMNS)
         except OutputDamageError as exc:
             raise SimulationError(f"--resume: {exc}") from None
@@ -507,12 +526,12 @@ class Simulation:
               callbacks: Iterable[Callable[[ProgressReport], None]], stop: Callable[[], str | None] | None,
               stop_at_step: int | None) -> str:
         st, sch, integ = self.state, self.schedule, self.integrator
-        timer = ProgressTimer("cycle" if sch.oscillatory else "strain", sch.progress(sch.t_end))
+        timer = ProgressTimer(sch.progress_label, sch.progress_end)
         budget = 16
         last_ckpt = time.perf_counter()
         interval = self.cfg["output"]["checkpoint_interval"]
         while True:
-            if self.stop_reason in ("steady", "cap", "end") or sch.is_done(st.time):
+            if self.stop_reason in ("steady", "cap", "end") or sch.finished(st):
                 if self.stop_reason is None:
                     self.stop_reason = "cap" if self.until_steady else "end"
                 self._final_frame(traj)
@@ -521,22 +540,28 @@ class Simulation:
             if stop_at_step is not None and st.step >= stop_at_step:
                 self._interruption = {"reason": "stop_at_step"}
                 return "stopped"
-            t_stop = min(sch.t_end, sch.next_frame(st.time))
-            if self.until_steady:
-                t_stop = min(t_stop, sch.next_unit(st.time))
+            t_stop = sch.next_stop(st, self.until_steady)  # a time, or a strain on a strain-clocked segment
             steps = budget if stop_at_step is None else min(budget, stop_at_step - st.step)
             t0 = time.perf_counter()
             rows = integ.advance(st, t_stop, steps)
+            extra = self._segment_column(rows)
+            new_segment = sch.segmented and sch.segment_done(st) and st.segment + 1 < sch.n_segments
+            if new_segment:  # the next segment starts where this one ended, in the same chunk
+                sch.enter_segment(st, st.segment + 1)
+                first = integ.begin_segment(st)
+                rows = np.concatenate([rows, first])
+                extra = {"extra": {"segment": np.concatenate([extra["extra"]["segment"],
+                                                               np.full(len(first), float(st.segment))])}}
             wall = time.perf_counter() - t0
             if not (np.isfinite(st.position).all() and np.isfinite(st.velocity).all()):
                 raise SimulationError(f"the state became non-finite near t = {st.time:.6g}: "
                                       "reduce the time step ([integrator] dt or the step-control tolerances)")
             self._check_lock()  # never write into a directory another process has taken over
-            log.append(rows)
-            self.monitor.add(rows)
-            if sch.frame_dt > 0 and Schedule.on_grid(st.time, sch.frame_dt) and not sch.is_done(st.time):
+            log.append(rows, **extra)
+            self._monitor_add(rows)
+            if sch.frame_due(st) or new_segment:
                 self._frame(traj)
-            if self.until_steady and Schedule.on_grid(st.time, sch.unit_time) and self.monitor.is_steady():
+            if self.until_steady and sch.unit_due(st) and self.monitor.is_steady():
                 self.stop_reason = "steady"
             now = time.perf_counter()
             if now - last_ckpt >= interval:
@@ -558,7 +583,7 @@ class Simulation:
 
     def _report(self, callbacks, timer: ProgressTimer, finished: bool = False) -> None:
         st = self.state
-        r = timer.report(self.schedule.progress(st.time), st.time, st.step, finished)
+        r = timer.report(self.schedule.progress_of(st), st.time, st.step, finished)
         for cb in callbacks:
             cb(r)
 
@@ -586,14 +611,30 @@ class Simulation:
         st = self.state
         t = st.time
         cycle = t / self.schedule.unit_time if self.schedule.oscillatory else 0.0
-        traj.write(st.step, st.position, st.velocity, st.omega, st.unwrapped, t, self.flow.strain(t),
-                   st.strain_total, self.flow.rate(t), cycle)
+        if self.schedule.segmented:  # the overdamped integrator keeps the (integrated) strain and the rate
+            strain, rate = st.strain, st.rate
+        else:
+            strain, rate = self.flow.strain(t), self.flow.rate(t)
+        traj.write(st.step, st.position, st.velocity, st.omega, st.unwrapped, t, strain, st.strain_total, rate, cycle)
 
     def _final_frame(self, traj: TrajectoryWriter) -> None:
         """The last frame, unless one was already written at this time."""
         last = traj.last_time
-        if last is None or abs(last - self.state.time) > TIME_EPS * self.schedule.sample_dt:
+        tol = TIME_EPS * (self.schedule.sample_dt if not self.schedule.segmented else max(abs(self.state.time), 1e-300))
+        if last is None or abs(last - self.state.time) > tol:
             self._frame(traj)
+
+    def _monitor_add(self, rows: np.ndarray) -> None:
+        """Feed the steady-state monitor (a segmented protocol only with until_steady: its zero-rate
+        segments have no viscosity series)."""
+        if not self.schedule.segmented or self.until_steady:
+            self.monitor.add(rows)
+
+    def _segment_column(self, rows: np.ndarray) -> dict[str, Any]:
+        """The ``segment`` column of a protocol's rows (as keyword arguments of ``StressLog.append``)."""
+        if not self.schedule.segmented:
+            return {}
+        return {"extra": {"segment": np.full(len(rows), float(self.state.segment))}}
 
 
 def run_config_file(path: str | Path, out: str | Path, resume: bool = False, quiet: bool = False) -> Simulation:

@@ -17,8 +17,11 @@ import numpy as np
 from rheodem.neighbors import build_pairs
 from rheodem.system import System
 
-_INT_FIELDS = ("step", "rebuilds")
-_FLOAT_FIELDS = ("time", "max_nonaffine", "strain_travel", "strain_total")
+_INT_FIELDS = ("step", "rebuilds", "segment")
+_FLOAT_FIELDS = ("time", "max_nonaffine", "strain_travel", "strain_total", "strain", "rate", "segment_t0",
+                 "segment_strain0", "segment_clock0")
+#: Fields added in rheodem 0.3 (a checkpoint without them is of a steady or oscillatory run).
+_NEW_FIELDS = ("strain", "rate", "segment", "segment_t0", "segment_strain0", "segment_clock0")
 
 
 @dataclass
@@ -38,6 +41,12 @@ class State:
         max_nonaffine, strain_travel: list-validity bookkeeping.
         strain_total: integral of |gamma_dot| dt since t = 0.
         rebuilds: neighbour-list builds so far.
+        strain: the Lees–Edwards strain gamma(t) (unwrapped), and rate: gamma_dot(t) of the
+            last solve; kept by the overdamped integrator (under imposed stress the strain
+            is integrated, not a function of time, and the rate is solved).
+        segment, segment_t0, segment_strain0, segment_clock0: the current protocol segment
+            (:mod:`rheodem.schedule`) and where it started: time, strain, and the value of its
+            clock (time, or strain_total for a strain-limited segment under imposed stress).
     """
 
     step: int
@@ -55,6 +64,12 @@ class State:
     strain_travel: float = 0.0
     strain_total: float = 0.0
     rebuilds: int = 0
+    strain: float = 0.0
+    rate: float = 0.0
+    segment: int = 0
+    segment_t0: float = 0.0
+    segment_strain0: float = 0.0
+    segment_clock0: float = 0.0
 
     @property
     def n(self) -> int:
@@ -72,7 +87,7 @@ class State:
         pi, pj = build_pairs(pos, system.radius, b.lx, b.ly, b.lz, 0.0, system.reach + system.skin)
         return cls(step=0, time=0.0, position=pos, velocity=vel, omega=np.zeros((n, 3)), unwrapped=pos.copy(),
                    pair_i=pi, pair_j=pj, xi=np.zeros((len(pi), 3)), frictional=np.zeros(len(pi), np.int8),
-                   nonaffine=np.zeros((n, 3)))
+                   nonaffine=np.zeros((n, 3)), rate=float(rate0))
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """All fields as arrays (scalars as 0-d arrays), for a checkpoint."""
@@ -82,6 +97,8 @@ class State:
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> "State":
         kw = {}
         for f in fields(cls):
+            if f.name not in arrays and f.name in _NEW_FIELDS:
+                continue  # a checkpoint of rheodem 0.2: the defaults (one segment from t = 0)
             v = arrays[f.name]
             if f.name in _INT_FIELDS:
                 kw[f.name] = int(v)

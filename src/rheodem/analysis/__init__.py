@@ -39,6 +39,7 @@ _EXPORTS = {
     "TransientCollapse": "transient", "Relaxation": "transient", "StretchedExponential": "transient",
     "relaxation": "transient",
     "TwoRegimeFit": "regimes", "SlopeEstimate": "regimes",
+    "SegmentStatistics": "protocol", "SegmentResult": "protocol", "ReversalTransient": "protocol",
 }
 
 __all__ = sorted(_EXPORTS)

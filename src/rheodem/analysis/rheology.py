@@ -461,6 +461,13 @@ def summarize_run(run_dir, window: int = 10) -> str:
             return (f"{run.path}: |eta*| = {ps.mean:.4g} ± {ps.err:.2g}, eta' = {p1.mean:.4g} ± {p1.err:.2g}, "
                     f"eta'' = {p2.mean:.4g} ± {p2.err:.2g} (last {o.window_cycles} of {o.n_cycles} cycles, "
                     f"{steady_txt(o.steady)})")
+        if run.segmented:  # one viscosity per segment: the rows of a reversal or a creep do not mix
+            from rheodem.analysis.protocol import SegmentStatistics
+
+            res = SegmentStatistics(run.segment_meta).compute(run.stress).results
+            parts = [f"{r.label} " + (f"eta_r = {r.eta_r:.4g} ± {r.eta_r_err:.2g}" if r.eta_r is not None
+                                      else f"mean rate {r.mean_rate:.4g}") for r in res]
+            return f"{run.path}: " + "; ".join(parts)
         s = SteadyShearRheology().compute(run.stress)
         return (f"{run.path}: eta_r = {s.eta_r.mean:.4g} ± {s.eta_r.err:.2g} (strain {s.discarded_strain:.3g} "
                 f"to {s.strain[-1]:.3g}, {steady_txt(s.steady)})")

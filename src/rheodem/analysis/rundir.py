@@ -133,12 +133,33 @@ class RunDir:
 
     @property
     def flow(self) -> str:
-        """``"steady"`` or ``"oscillatory"``."""
+        """``"steady"``, ``"oscillatory"``, ``"stress"``, ``"reversal"`` or ``"sequence"``."""
         return str(self.config.get("flow", {}).get("type", "steady"))
 
     @property
     def oscillatory(self) -> bool:
         return self.flow == "oscillatory"
+
+    @property
+    def segmented(self) -> bool:
+        """A stress, reversal or sequence run (a ``segment`` column, segments in run.json)."""
+        return self.flow in ("stress", "reversal", "sequence")
+
+    @property
+    def segment_meta(self) -> list[dict]:
+        """``run.json``'s description of the protocol's segments (``schedule.segments``)."""
+        return list(self.meta.get("schedule", {}).get("segments") or [])
+
+    @property
+    def shear_stress(self) -> float | None:
+        """The imposed shear stress of a stress run in code units mu_f/time (None otherwise)."""
+        if self.flow != "stress":
+            return None
+        segs = self.segment_meta
+        if segs and segs[0].get("shear_stress") is not None:
+            return float(segs[0]["shear_stress"])
+        v = self.config.get("flow", {}).get("shear_stress")
+        return None if v is None else float(v)
 
     @property
     def shear_rate(self) -> float | None:

@@ -28,6 +28,7 @@ from rheodem.analysis.microstructure import (
     ContactStatistics, Fabric, GapDistribution, MeanSquareDisplacement, adhesive_force_scale,
     pairs_of, relative_shear_rate,
 )
+from rheodem.analysis.protocol import SegmentStatistics
 from rheodem.analysis.rheology import OscillatoryShearRheology, SteadyShearRheology
 from rheodem.analysis.rundir import RunDir, RunDirError, Snapshot
 
@@ -94,6 +95,21 @@ class RunAnalysis(Compute):
             if rh.window_cycles < (self.window or 10):
                 self._warnings.append(f"only {rh.n_cycles} whole cycles: plateau over {rh.window_cycles}")
             t0 = rh.window_start_time
+        elif run.segmented:
+            stats = SegmentStatistics(run.segment_meta, self.discard_strain).compute(run.budget_stress())
+            self._segments = stats
+            self._reversal = stats.reversal()
+            with_eta = [r for r in stats.results if r.rheology is not None]
+            if with_eta:
+                last = with_eta[-1]
+                self._main_segment = last.index
+                rh = last.rheology
+                seg_t = run.stress["t"][np.asarray(run.stress["segment"]) == last.index]
+                t0 = float(seg_t[rh.start])
+            else:
+                rh = None
+                t0 = float(run.stress["t"][-1])
+                self._warnings.append("no segment with an imposed rate or stress to give a viscosity")
         else:
             discard = self.discard_strain
             if discard is None and self.window is not None:
@@ -102,7 +118,9 @@ class RunAnalysis(Compute):
             rh = SteadyShearRheology(discard_strain=discard).compute(run.budget_stress())
             t0 = float(run.stress["t"][rh.start])
         self._rheology = rh
-        if not rh.steady:
+        if not run.segmented:
+            self._segments = self._reversal = None
+        if rh is not None and not rh.steady:
             self._warnings.append("the plateau drifts significantly (not steady)")
         self._frames_used: list[int] = []
         self._gaps = self._fabric = self._contacts = self._msd = None
@@ -171,8 +189,21 @@ class RunAnalysis(Compute):
         return self._run
 
     @computed_property
-    def rheology(self) -> SteadyShearRheology | OscillatoryShearRheology:
+    def rheology(self) -> SteadyShearRheology | OscillatoryShearRheology | None:
+        """The run's rheology; for a segmented run that of its last segment with a viscosity
+        (None without one)."""
         return self._rheology
+
+    @computed_property
+    def segments(self) -> SegmentStatistics | None:
+        """Per-segment statistics of a stress, reversal or sequence run (None otherwise)."""
+        return self._segments
+
+    @computed_property
+    def reversal(self):
+        """The :class:`~rheodem.analysis.protocol.ReversalTransient` after the first reversal of
+        a segmented run (None without one)."""
+        return self._reversal
 
     @computed_property
     def gaps(self) -> GapDistribution | None:
@@ -261,6 +292,13 @@ class RunAnalysis(Compute):
           ``warnings``.
         - SS: ``eta_r, eta_r_err, eta_r_slope, eta_r_slope_err, n1, n1_err, n2, n2_err,
           pressure, pressure_err, discarded_strain, n_samples``.
+        - stress, reversal, sequence: the SS keys of the last segment with a viscosity (a stress
+          run: its only one), ``segments`` (one dict per segment: control, imposed value, times,
+          strains, ``mean_rate``, ``mean_stress``, ``eta_r``, ``eta_r_err``, under imposed stress
+          ``rate``, ``rate_err``), ``reversal`` (the transient after a reversal: ``eta_before``,
+          ``eta_jump``, ``eta_min``, ``strain_min``, ``recovery_strain_50``, ``_90``,
+          ``eta_after``, the series ``strain``, ``eta``; else None); a stress run also
+          ``shear_stress`` (code units) and ``rate``, ``rate_err`` (sigma / eta_r).
         - OS: ``strain_amplitude, angular_frequency, n_cycles, window_cycles``, ``eta_prime,
           eta_double_prime, eta_star`` each with ``_err``, ``_slope``, ``_slope_err``;
           ``i3_i1, i3_i1_err``, ``per_cycle`` (gamma_tot, eta_prime, eta_double_prime,
@@ -300,6 +338,8 @@ class RunAnalysis(Compute):
                               "eta_star": rh.eta_star.tolist(),
                               "i3_i1": [_f(v) for v in rh.i3_i1]}
             d["budget_double_prime"] = {c: _f(s.share) for c, s in rh.budget_double_prime.items()}
+        elif rh is None:
+            d.update(strain=_f(run.stress["strain_total"][-1]), eta_r=None, eta_r_err=None)
         else:
             d.update(strain=_f(run.stress["strain_total"][-1]), discarded_strain=_f(rh.discarded_strain),
                      n_samples=int(rh.eta_series.size - rh.start))
@@ -309,9 +349,19 @@ class RunAnalysis(Compute):
                 b = getattr(rh, name)
                 d[name] = None if b is None else _f(b.mean)
                 d[f"{name}_err"] = None if b is None else _f(b.err)
-        d["steady"] = bool(rh.steady)
-        d["budget"] = {c: _f(s.share) for c, s in rh.budget.items()}
-        d["budget_values"] = {c: {"value": _f(s.value), "err": _f(s.err)} for c, s in rh.budget.items()}
+        if self._segments is not None:
+            d["segments"] = [r.to_dict() for r in self._segments.results]
+            d["reversal"] = self._reversal.to_dict() if self._reversal is not None else None
+            if run.flow == "stress":
+                sig = run.shear_stress
+                d["shear_stress"] = _f(sig)
+                first = self._segments.results[0] if self._segments.results else None
+                d["rate"] = _f(first.rate) if first is not None else None
+                d["rate_err"] = _f(first.rate_err) if first is not None else None
+        d["steady"] = bool(rh.steady) if rh is not None else None
+        budget = rh.budget if rh is not None else {}
+        d["budget"] = {c: _f(s.share) for c, s in budget.items()}
+        d["budget_values"] = {c: {"value": _f(s.value), "err": _f(s.err)} for c, s in budget.items()}
         d["sr_repl"] = _f(self.sr_repl)
         d["sr_attr"] = _f(self.sr_attr)
         d["adhesive_force"] = _f(self.adhesive_force)
@@ -357,7 +407,12 @@ class RunAnalysis(Compute):
         if "mean_overlap" not in s or "n_contacts" not in s:
             return None
         rh = self._rheology
-        if isinstance(rh, SteadyShearRheology):
+        if rh is None:
+            return None
+        if isinstance(rh, SteadyShearRheology) and self._run.segmented:
+            idx = np.nonzero(np.asarray(s["segment"]) == self._main_segment)[0]
+            sel = idx[rh.start:]
+        elif isinstance(rh, SteadyShearRheology):
             sel = slice(rh.start, None)
         else:
             sel = s["t"] >= rh.window_start_time
@@ -382,12 +437,34 @@ class RunAnalysis(Compute):
             lines.append(f"  eta''  = {pm(d['eta_double_prime'], d['eta_double_prime_err'])}")
             lines.append(f"  |eta*| = {pm(d['eta_star'], d['eta_star_err'])}")
             lines.append(f"  I3/I1  = {pm(d['i3_i1'], d['i3_i1_err'])}")
-        else:
-            lines.append(f"strain: {d['strain']:.4g}  transient discarded: {d['discarded_strain']:.4g}")
+        elif d.get("eta_r") is not None:
+            where = "" if d["flow"] in ("steady", "stress") else " (last segment with a viscosity)"
+            lines.append(f"strain: {d['strain']:.4g}  transient discarded: {d['discarded_strain']:.4g}{where}")
             lines.append(f"  eta_r = {pm(d['eta_r'], d['eta_r_err'])}")
+            if d["flow"] == "stress":
+                lines.append(f"  imposed sigma_xy = {d['shear_stress']:.6g}   rate = sigma / eta_r = "
+                             f"{pm(d['rate'], d['rate_err'])}")
             lines.append(f"  N1/(mu gd) = {pm(d['n1'], d['n1_err'])}   N2/(mu gd) = {pm(d['n2'], d['n2_err'])}   "
                          f"Pi/(mu gd) = {pm(d['pressure'], d['pressure_err'])}")
-        lines.append(f"steady: {'yes' if d['steady'] else 'NO (significant drift)'}")
+        if d.get("segments") is not None and d["flow"] != "stress":
+            lines.append("segments:")
+            for sg in d["segments"]:
+                imposed = (f"sigma = {sg['shear_stress']:.4g}" if sg["control"] == "stress"
+                           else f"rate = {sg['shear_rate']:.4g}")
+                eta = f"eta_r = {pm(sg['eta_r'], sg['eta_r_err'])}" if sg["eta_r"] is not None else "eta_r n/a"
+                lines.append(f"  {sg['index']} {sg['label']:<12s} {imposed:<16s} t {sg['t0']:.4g}..{sg['t1']:.4g}  "
+                             f"strain {sg['strain0']:+.4g}..{sg['strain1']:+.4g}  mean rate {sg['mean_rate']:.4g}  "
+                             f"{eta}" + ("" if sg["complete"] else "  (incomplete)"))
+        rev = d.get("reversal")
+        if rev is not None:
+            lines.append(f"reversal: eta_r before = {pm(rev['eta_before'], rev['eta_before_err'])}, just after = "
+                         f"{rev['eta_jump']:.4g}, minimum {rev['eta_min']:.4g} at strain {rev['strain_min']:.3g}, "
+                         f"plateau after = {pm(rev['eta_after'], rev['eta_after_err'])}")
+            r50, r90 = rev["recovery_strain_50"], rev["recovery_strain_90"]
+            lines.append("  recovered 50 % / 90 % of the way back at strain "
+                         f"{'n/a' if r50 is None else f'{r50:.3g}'} / {'n/a' if r90 is None else f'{r90:.3g}'}")
+        if d["steady"] is not None:
+            lines.append(f"steady: {'yes' if d['steady'] else 'NO (significant drift)'}")
         what = "eta'" if d["flow"] == "oscillatory" else "eta_r"
         lines.append(f"stress budget (share of {what}):")
         for c, sh in d["budget"].items():

@@ -54,7 +54,8 @@ def describe(run_dir: Path) -> dict:
     if info is not None and info.step is not None:
         step, t_now = info.step, info.time
     sched = meta["schedule"]
-    t_end = sched["t_end"]
+    segmented = "segments" in sched
+    t_end = sched.get("t_end")
     unit_time = sched.get("time_per_cycle") or sched.get("time_per_unit_strain")
     rows = 0
     stress = run_dir / "stress.csv"
@@ -74,13 +75,15 @@ def describe(run_dir: Path) -> dict:
         "n_particles": meta["system"]["n_particles"],
         "volume_fraction": meta["system"]["volume_fraction"],
         "radii": meta["system"]["radii_species"],
+        "packing": meta["system"].get("packing"),
+        "configuration_axes": meta["system"].get("configuration_axes"),
         "integrator": integ["type"] + (f" ({integ['scheme']})" if "scheme" in integ else ""),
         "dt": integ.get("dt", "adaptive"),
         "stop": meta.get("stop"),
         "checkpoint_step": step,
         "checkpoint_time": t_now,
         "end_time": t_end,
-        "fraction_done": t_now / t_end if t_end else 1.0,
+        "fraction_done": (meta["progress"].get("fraction", 0.0) if segmented else t_now / t_end if t_end else 1.0),
         "stress_rows": rows,
         "groups": meta["groups"],
         "version": meta["rheodem_version"],
@@ -88,7 +91,15 @@ def describe(run_dir: Path) -> dict:
         "finished": meta["finished"],
         "error": meta.get("error"),
     }
-    if flow["type"] == "oscillatory":
+    if segmented:  # stress, reversal, sequence: progress as run.json last recorded it
+        out["segments"] = sched["segments"]
+        out["segment"] = meta["progress"].get("segment", 0)
+        out["strain_done"] = meta["progress"].get("strain", 0.0)
+        out["strain"] = sum(s["strain"] for s in sched["segments"]) if all(
+            s.get("strain") is not None for s in sched["segments"]) else None
+        out["shear_rate"] = flow.get("shear_rate")
+        out["shear_stress"] = flow.get("shear_stress")
+    elif flow["type"] == "oscillatory":
         out["cycles_done"] = t_now / unit_time
         out["cycles"] = flow["cycles"]
         out["strain_amplitude"] = flow["strain_amplitude"]
@@ -117,7 +128,20 @@ def main(args: argparse.Namespace) -> int:
     print(f"run        {d['dir']}  [{d['status']}]  rheodem {d['version']}")
     print(f"state      {d['activity']}")
     print(f"system     N = {d['n_particles']}, phi = {d['volume_fraction']:.4f}, radii {d['radii']}")
-    if d["flow"] == "oscillatory":
+    if d.get("configuration_axes"):  # a configuration file: which axis mapping was applied
+        axes = d["configuration_axes"]
+        src = d["packing"] or ""
+        print(f"packing    {src}" + ("" if axes in src else f"; axes {axes}"))
+    if "segments" in d:
+        segs = d["segments"]
+        what = ", ".join(f"{s['label']} ({s['control']} {s.get('shear_stress', s.get('shear_rate')):g}, "
+                         + (f"strain {s['strain']:g})" if s["clock"] == "strain" or s.get("strain") is not None
+                            else f"time {s['length']:g})") for s in segs)
+        print(f"flow       {d['flow']}: {what}")
+        total = "" if d["strain"] is None else f" of {d['strain']:g}"
+        print(f"progress   segment {d['segment'] + 1} of {len(segs)}, strain {d['strain_done']:.4f}{total} "
+              f"({100 * d['fraction_done']:.1f}%, as of the last run.json), {d['stress_rows']} stress rows")
+    elif d["flow"] == "oscillatory":
         print(f"flow       oscillatory: gamma0 = {d['strain_amplitude']:g}, omega = {d['angular_frequency']:g}")
         print(f"progress   cycle {d['cycles_done']:.3f} of {d['cycles']:g} ({100 * d['fraction_done']:.1f}%), "
               f"{d['stress_rows']} stress rows")
@@ -126,8 +150,9 @@ def main(args: argparse.Namespace) -> int:
         print(f"progress   strain {d['strain_done']:.4f} of {d['strain']:g} ({100 * d['fraction_done']:.1f}%), "
               f"{d['stress_rows']} stress rows")
     dt = d["dt"] if isinstance(d["dt"], str) else f"{d['dt']:.6g}"
+    of = "" if d["end_time"] is None else f" of {d['end_time']:.6g}"
     print(f"integrator {d['integrator']}, dt = {dt}, checkpoint at step {d['checkpoint_step']} "
-          f"(t = {d['checkpoint_time']:.6g} of {d['end_time']:.6g})")
+          f"(t = {d['checkpoint_time']:.6g}{of})")
     print(f"groups     St = {g['stokes_number']:.3g}, stiffness-scaled rate = {g['stiffness_scaled_rate']:.3g}, "
           f"Sr_repl = {g['sr_repl']}")
     stop = d.get("stop")
@@ -135,6 +160,8 @@ def main(args: argparse.Namespace) -> int:
         if "cycle" in stop:
             where = f"cycle {stop['cycle']:.0f}" if stop["reason"] in ("steady", "cap", "end") else \
                 f"cycle {stop['cycle']:.3f}"
+        elif "segment" in stop:
+            where = f"segment {stop['segment']:.3f}"
         else:
             where = f"strain {stop['strain']:.4g}"
         if "step" in stop:

@@ -13,6 +13,11 @@ integrator:
   (steps) and return the stress samples it produced: one row for every multiple of the
   schedule's ``sample_dt`` in ``(t_before, t_after]``. ``t_stop`` is always a sample time,
   a frame time or the end, and the integrator never steps past it;
+- :meth:`Integrator.begin_segment` -- a segmented protocol (stress, reversal, sequence):
+  the first solve of the segment the driver has just entered, with its flow, where the
+  previous one ended (``t0``, ``strain0`` continuous); on a strain-clocked segment
+  (imposed stress over a given strain) ``t_stop`` of :meth:`advance` and the sample grid are
+  accumulated strains (``State.strain_total``), not times;
 - :meth:`Integrator.checkpoint` / :meth:`Integrator.restore` -- its own fields (beyond
   :class:`~rheodem.state.State`), so that a restart continues bit for bit;
 - :meth:`Integrator.warnings` -- its stability warnings; :meth:`Integrator.metadata` --
@@ -64,6 +69,12 @@ class Integrator(ABC):
     def advance(self, state: State, t_stop: float, max_steps: int) -> np.ndarray:
         """Advance ``state`` towards ``t_stop`` (at most ``max_steps`` steps); returns the
         sample rows taken on the way (layout :mod:`rheodem.integrators.samples`)."""
+
+    def begin_segment(self, state: State) -> np.ndarray:
+        """Start the protocol segment ``state.segment`` at the state's time (the driver placed
+        it with :meth:`rheodem.schedule.Schedule.enter_segment`); returns its first sample
+        row(s). Only integrators that follow segmented protocols implement it."""
+        raise NotImplementedError(f"the {self.kind} integrator follows steady and oscillatory shear only")
 
     def checkpoint(self) -> dict[str, np.ndarray]:
         """The integrator's own state for an exact restart."""

@@ -49,14 +49,22 @@ def split_samples(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class StressLog:
     """Appends stress samples to the two CSV files of a run directory.
 
+    Args:
+        run_dir: the run directory.
+        extra_columns: columns appended to ``stress.csv`` after the standard ones (a protocol
+            of segments: ``("segment",)``), given with each :meth:`append`.
+
     Attributes:
         rows: data rows in each file (the same in both), for the checkpoint's record.
+        columns: the header of ``stress.csv``.
     """
 
-    def __init__(self, run_dir: Path):
+    def __init__(self, run_dir: Path, extra_columns: tuple[str, ...] = ()):
         self.summary_path = run_dir / "stress.csv"
         self.tensor_path = run_dir / "stress_tensors.csv"
         self.rows = 0
+        self.extra_columns = tuple(extra_columns)
+        self.columns = SUMMARY_COLUMNS + self.extra_columns
 
     def open(self, resume: bool = False, rows: int = 0) -> None:
         """Fresh run (``resume=False``): create both files with their headers. Resume: the
@@ -67,7 +75,7 @@ class StressLog:
             OutputError: a file cannot be written.
         """
         if not resume:
-            for path, cols in ((self.summary_path, SUMMARY_COLUMNS), (self.tensor_path, TENSOR_COLUMNS)):
+            for path, cols in ((self.summary_path, self.columns), (self.tensor_path, TENSOR_COLUMNS)):
                 atomic_write_text(path, ",".join(cols) + "\n")
             self.rows = 0
         else:
@@ -76,8 +84,9 @@ class StressLog:
                     raise FileNotFoundError(f"{path}: missing (repair the outputs before opening the log)")
             self.rows = int(rows)
 
-    def append(self, rows: np.ndarray) -> None:
-        """Append sample rows (kernel layout) to both files, flushed and fsynced.
+    def append(self, rows: np.ndarray, extra: dict[str, np.ndarray] | None = None) -> None:
+        """Append sample rows (kernel layout) to both files, flushed and fsynced; ``extra``
+        holds one array per extra column (``extra_columns``).
 
         Raises:
             OutputError: disk full, read-only or no permission (names the file); the rows
@@ -87,6 +96,8 @@ class StressLog:
         if len(rows) == 0:
             return
         summary, tensors = split_samples(rows)
+        if self.extra_columns:
+            summary = np.column_stack([summary] + [np.asarray(extra[c], dtype=float) for c in self.extra_columns])
         for path, table in ((self.summary_path, summary), (self.tensor_path, tensors)):
             text = "".join(f"{int(r[0])}," + ",".join(f"{v:.16g}" for v in r[1:]) + "\n" for r in table)
             with guard_output(path):

@@ -6,7 +6,7 @@
 - ``rheodem collect SWEEP_DIR [--window N] [--max-frames F] [--refresh] [--no-cycles]`` writes
   ``SWEEP_DIR/results.csv`` and ``results.parquet``, and the per-cycle table ``cycles.csv``
   and ``cycles.parquet`` (:mod:`rheodem.sweep.collect`).
-- ``rheodem figure {viscosity,budget,gaps,median-gap,viscosity-n,slope-n,transient} SOURCE...
+- ``rheodem figure {viscosity,budget,gaps,median-gap,clusters,viscosity-n,slope-n,transient,flow-curve} SOURCE...
   [--out FILE]`` draws a figure from sweep directories, results CSV files and cycle tables
   (:mod:`rheodem.sweep.figures`).
 """
@@ -19,7 +19,8 @@ from pathlib import Path
 
 __all__ = ["register", "sweep_main", "collect_main", "figure_main"]
 
-FIGURE_NAMES = ("viscosity", "budget", "gaps", "median-gap", "viscosity-n", "slope-n", "transient")
+FIGURE_NAMES = ("viscosity", "budget", "gaps", "median-gap", "clusters", "viscosity-n", "slope-n", "transient",
+                "flow-curve")
 
 
 def register(subparsers) -> None:
@@ -61,12 +62,15 @@ def register(subparsers) -> None:
     c.set_defaults(func=collect_main)
 
     f = subparsers.add_parser(
-        "figure", help="the paper's figures (viscosity, budget, gaps, median-gap) and the transient figures "
-                       "(viscosity-n, slope-n, transient) from sweeps",
+        "figure", help="the paper's figures (viscosity, budget, gaps, median-gap, clusters), the transient figures "
+                       "(viscosity-n, slope-n, transient) and flow curves (flow-curve) from sweeps",
         description="Draw a figure from sweep directories, results CSV files and cycle tables: viscosity "
-                    "(Fig. 2), budget (Fig. 3), gaps (Fig. 4), median-gap (Fig. 5); viscosity-n (Fig. 2 after n "
+                    "(Fig. 2), budget (Fig. 3), gaps (Fig. 4), median-gap (Fig. 5), clusters (hydrocluster snapshots at three "
+                    "Sr_attr and the largest cluster of every adhesive OS case; sweep directories only); viscosity-n (Fig. 2 after n "
                     "cycles, two-regime fits), slope-n (fitted slope vs n), transient (eta*(n) and its collapse). "
-                    "The last three need the per-cycle table: a sweep directory, a cycles.csv, or a results CSV "
+                    "flow-curve: eta_r against the shear stress and the shear rate of steady (imposed rate) and "
+                    "stress (imposed stress) cases on the same axes. "
+                    "viscosity-n, slope-n and transient need the per-cycle table: a sweep directory, a cycles.csv, or a results CSV "
                     "with its cycles table next to it (results.csv -> cycles.csv, NAME.csv -> NAME_cycles.csv).")
     f.add_argument("name", choices=FIGURE_NAMES, help="which figure")
     f.add_argument("sources", nargs="+", metavar="SOURCE", help="sweep directories or results CSV files")
@@ -84,6 +88,10 @@ def register(subparsers) -> None:
     f.add_argument("--window", type=int, default=10, metavar="W",
                    help="viscosity-n, slope-n, transient: cycles averaged for the value after n cycles and the "
                         "plateau window of each transient (default 10)")
+    f.add_argument("--gamma0", type=float, default=None, metavar="G",
+                   help="clusters: strain amplitude of the three snapshots (default: the middle one present)")
+    f.add_argument("--gap-threshold", type=float, default=0.05, metavar="H",
+                   help="clusters: two particles are adjacent below this surface gap [a] (default 0.05)")
     f.add_argument("--normalise", choices=("first", "amplitude", "none"), default="first",
                    help="transient: collapse (eta-eta_inf)/(eta_1-eta_inf) (first), /fitted amplitude, or raw eta")
     f.set_defaults(func=figure_main)
@@ -189,6 +197,12 @@ def figure_main(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else (first if first.is_dir() else first.parent) / "figures" / \
             f"{args.name}.png"
         kwargs: dict = {}
+        if args.name == "clusters":  # reads the cases' trajectories, not a results table
+            from rheodem.sweep.figure_clusters import figure_clusters
+
+            path = figure_clusters(args.sources, out, gamma0=args.gamma0, gap_threshold=args.gap_threshold)
+            print(f"wrote {path}")
+            return 0
         if args.name in CYCLE_FIGURES:
             rows, cycles = load_tables(args.sources)
             kwargs = {"cycles": cycles, "window": args.window}

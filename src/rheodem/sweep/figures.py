@@ -31,6 +31,12 @@ Figures of the transient (they also need the per-cycle table, ``cycles.csv``):
   n Sr^alpha gamma0^beta (:class:`rheodem.analysis.transient.TransientCollapse`), per
   group of series that differ only in gamma0 and the force level.
 
+Flow curves (``flow-curve``): eta_r against the shear stress and against the shear rate of
+every steady (imposed rate) and stress (imposed stress) case, on the same axes: a stress
+case is at its imposed sigma and its measured rate sigma / eta_r, a rate case at its
+imposed rate and its measured stress eta_r gamma_dot; cases that differ only in the
+imposed rate or stress (and the seed) are one curve (:func:`flow_curve_series`).
+
 A *series* is the cases that share everything but the force level (``repulsion.sr``,
 ``repulsion.force``, ``attraction.hamaker``) and the seed: same sweep, flow, gamma0,
 omega and other swept keys (:func:`series_key`).
@@ -58,7 +64,8 @@ __all__ = ["FigureError", "PowerLaw", "fit_power_law", "load_rows", "load_tables
            "CaseCycles", "case_cycle_series", "ViscosityAtCycle", "viscosity_at_cycles", "SlopeSeries",
            "slopes_vs_cycles", "transient_collapses",
            "figure_viscosity", "figure_budget", "figure_gaps", "figure_median_gap", "figure_viscosity_n",
-           "figure_slope_n", "figure_transient", "FIGURES", "CYCLE_FIGURES", "CONTRIBUTIONS"]
+           "figure_slope_n", "figure_transient", "FIGURES", "CYCLE_FIGURES", "CONTRIBUTIONS",
+           "FlowCurvePoint", "flow_curve_series", "figure_flow_curve"]
 
 #: Stress contributions in budget order (``budget_values.<c>.value``).
 CONTRIBUTIONS = ("stokes", "lubrication", "contact_normal", "contact_tangential", "repulsion", "attraction")
@@ -998,6 +1005,108 @@ def _cmap(name: str):
     return matplotlib.colormaps[name]
 
 
+# ---------------------------------------------------------------------- flow curves
+#: Keys that place a case on its flow curve (the control variable, the flow type, the seed).
+FLOW_CURVE_KEYS = frozenset({"flow.shear_stress", "flow.shear_rate", "flow.type", "system.seed", "flow.strain",
+                             "flow.max_strain"})
+
+
+@dataclass(frozen=True)
+class FlowCurvePoint:
+    """One case on a flow curve.
+
+    Attributes:
+        control: ``"stress"`` (imposed sigma, measured rate) or ``"rate"``.
+        stress, stress_err: Sigma_xy [mu_f/time] (imposed: err 0).
+        rate, rate_err: gamma_dot [1/time] (imposed: err 0).
+        eta, eta_err: eta_r and its block error.
+        case: the case hash.
+    """
+
+    control: str
+    stress: float
+    stress_err: float
+    rate: float
+    rate_err: float
+    eta: float
+    eta_err: float
+    case: str
+
+
+def _flow_curve_point(row: dict[str, Any]) -> FlowCurvePoint | None:
+    eta, err = row.get("eta_r"), row.get("eta_r_err") or 0.0
+    if eta is None or not math.isfinite(float(eta)) or float(eta) <= 0:
+        return None
+    eta, err = float(eta), float(err)
+    if row.get("flow") == "stress":
+        sig, rate = row.get("shear_stress"), row.get("rate")
+        if sig is None or rate is None:
+            return None
+        return FlowCurvePoint("stress", float(sig), 0.0, float(rate), float(row.get("rate_err") or 0.0), eta, err,
+                              str(row.get("case")))
+    if row.get("flow") == "steady":
+        rate = row.get("reference_rate")
+        if rate is None:
+            return None
+        rate = float(rate)
+        return FlowCurvePoint("rate", eta * rate, err * rate, rate, 0.0, eta, err, str(row.get("case")))
+    return None
+
+
+def flow_curve_series(rows: list[dict[str, Any]]) -> list[tuple[str, list[FlowCurvePoint]]]:
+    """``(label, points sorted by stress)`` of every flow curve of the rows: steady and
+    stress cases that differ only in :data:`FLOW_CURVE_KEYS` share a curve."""
+    groups: dict[tuple, list[FlowCurvePoint]] = defaultdict(list)
+    labels: dict[tuple, str] = {}
+    for r in rows:
+        pt = _flow_curve_point(r)
+        if pt is None:
+            continue
+        others = [(k, json.dumps(r[k], sort_keys=True, default=str)) for k, _ in _other_keys(r)
+                  if k not in FLOW_CURVE_KEYS]
+        key = tuple(others)  # rate and stress cases of one physical system share a curve across sweeps
+        groups[key].append(pt)
+        if key not in labels:
+            labels[key] = ", ".join(f"{k.partition('.')[2]}={json.loads(v)}" for k, v in others) or "all cases"
+    return [(labels[k], sorted(groups[k], key=lambda p: p.stress)) for k in sorted(groups, key=str)]
+
+
+def figure_flow_curve(rows: list[dict[str, Any]], out: str | Path) -> Path:
+    """Flow curves: (a) eta_r against Sigma_xy, (b) eta_r against gamma_dot; imposed stress
+    (filled circles, the measured rate with its error) and imposed rate (open squares, the
+    measured stress) on the same axes, one colour per curve."""
+    series = flow_curve_series(rows)
+    if not series:
+        raise FigureError("no finished steady or stress case with a viscosity (a flow curve needs rows with "
+                          "flow = steady or stress and eta_r)")
+    fig, axes = _new_figure(2, width=5.5, height=4.5)
+    ax_s, ax_r = axes[0]
+    for k, (label, pts) in enumerate(series):
+        color = f"C{k % 10}"
+        for control, marker, face in (("stress", "o", color), ("rate", "s", "none")):
+            p = [q for q in pts if q.control == control]
+            if not p:
+                continue
+            sig = np.array([q.stress for q in p])
+            rate = np.array([q.rate for q in p])
+            eta = np.array([q.eta for q in p])
+            e = np.array([q.eta_err for q in p])
+            lab = f"{label} ({'imposed stress' if control == 'stress' else 'imposed rate'})"
+            ax_s.errorbar(sig, eta, yerr=e, xerr=[q.stress_err for q in p], fmt=marker, mfc=face, mec=color,
+                          color=color, ms=6, ls="-" if control == "stress" else "none", lw=1, label=lab)
+            ax_r.errorbar(rate, eta, yerr=e, xerr=[q.rate_err for q in p], fmt=marker, mfc=face, mec=color,
+                          color=color, ms=6, ls="-" if control == "stress" else "none", lw=1, label=lab)
+    for ax, xl, letter in ((ax_s, r"shear stress $\Sigma_{xy}$ [$\mu_f$/time]", "a"),
+                           (ax_r, r"shear rate $\dot\gamma$ [1/time]", "b")):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(xl)
+        ax.set_ylabel(r"$\eta_r$")
+        ax.set_title(f"({letter}) " + (r"$\eta_r(\Sigma)$" if letter == "a" else r"$\eta_r(\dot\gamma)$"))
+        ax.legend(fontsize=7, loc="best")
+    return _save(fig, out)
+
+
 #: Figure name (as in ``rheodem figure NAME``) -> drawing function ``(rows, out) -> path``.
 FIGURES: dict[str, Callable[..., Path]] = {
     "viscosity": figure_viscosity,
@@ -1007,6 +1116,7 @@ FIGURES: dict[str, Callable[..., Path]] = {
     "viscosity-n": figure_viscosity_n,
     "slope-n": figure_slope_n,
     "transient": figure_transient,
+    "flow-curve": figure_flow_curve,
 }
 #: Figures that also need the per-cycle table (keyword ``cycles``).
 CYCLE_FIGURES = frozenset({"viscosity-n", "slope-n", "transient"})

@@ -418,3 +418,22 @@ def pair_scratch(P):
     forces, new history (sized to the Verlet list, so rebuilt with it)."""
     return (np.zeros((P, N_GEO)), np.zeros(P, np.int8), np.zeros((P, 3)), np.zeros((P, 3)),
             np.zeros((P, 3)), np.zeros(P, np.int8))
+
+
+@nb.njit(cache=True)
+def coulomb_switch(mode, geo, ft_applied, ft_trial):
+    """Sticking contacts whose implicit force exceeded the Coulomb bound slide at it."""
+    for p in range(mode.shape[0]):
+        if mode[p] == MODE_STICK:
+            fx = ft_trial[p, 0]
+            fy = ft_trial[p, 1]
+            fz = ft_trial[p, 2]
+            if fx != 0.0 or fy != 0.0 or fz != 0.0:
+                mode[p] = MODE_SLIDE
+                geo[p, G_KTDT] = 0.0
+                ft_applied[p, 0] = fx
+                ft_applied[p, 1] = fy
+                ft_applied[p, 2] = fz
+                ft_trial[p, 0] = 0.0
+                ft_trial[p, 1] = 0.0
+                ft_trial[p, 2] = 0.0

@@ -52,14 +52,14 @@ import numpy as np
 from rheodem.box import wrap_offset, wrap_positions_shifts
 from rheodem.flow import rate_at, strain_at
 from rheodem.forces.pairs import N_STATS, P_H_IN
-from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_FREE, finish_step, pair_scratch,
-                                                     pair_status, prepare_step, right_hand_side)
+from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_FREE, coulomb_switch, finish_step,
+                                                     pair_scratch, pair_status, prepare_step, right_hand_side)
 from rheodem.integrators.overdamped.crossings import (crossing_weights, find_crossings, gap_error, list_gaps,
                                                       nonaffine_error)
-from rheodem.integrators.overdamped.heun import (C_DT_MAX, C_DT_MIN, C_GAP, C_GAPTOL, C_MAXITER, C_RTOL, C_STRAIN,
-                                                 C_TOL, W_CROSSINGS, W_ITERS, W_REBUILDS, W_REJECTED, W_RESID, W_SOLVES,
-                                                 W_STEPS, W_VIOL, clip_target, coulomb_switch, on_sample_time,
-                                                 radius_range)
+from rheodem.integrators.overdamped.control import (C_DT_MAX, C_DT_MIN, C_GAP, C_GAPTOL, C_MAXITER, C_RTOL,
+                                                    C_STRAIN, C_TOL, W_CROSSINGS, W_ITERS, W_REBUILDS, W_REJECTED,
+                                                    W_RESID, W_SOLVES, W_STEPS, W_VIOL, clip_target, on_sample_time,
+                                                    radius_range)
 from rheodem.integrators.overdamped.solver import active_pairs, factor_blocks, pcg_factored
 from rheodem.integrators.samples import sample_row
 from rheodem.neighbors import build_pairs, list_is_stale, transfer_history

@@ -5,7 +5,12 @@ every solve, one of three position updates (``[integrator] scheme``):
   interacting pairs held fixed over each step, the crossings of the interaction cutoffs
   located inside the step and corrected, and the step set by an embedded local-error
   estimate; the default in oscillatory shear;
-- ``"heun"``, ``"euler"`` (:mod:`.heun`): rheodem 0.1's displacement-bounded steps.
+- ``"heun"``, ``"euler"`` (:mod:`.heun`): rheodem 0.1's displacement-bounded steps; Euler
+  also under imposed shear stress (the rate solved at every step, :mod:`.heun`).
+
+Stress, reversal and sequence flows run segment by segment (:mod:`rheodem.schedule`): the
+driver enters each segment (:meth:`OverdampedIntegrator.begin_segment`) where the previous one
+ended; the kernel follows the segment's flow vector and clock.
 
 The solver (operator, preconditioner, CG) is in :mod:`.solver`, the per-step assembly and
 the contact update in :mod:`.assembly`.
@@ -19,16 +24,25 @@ from typing import Any
 import numpy as np
 
 from rheodem.integrators.base import Integrator
-from rheodem.integrators.overdamped.heun import (C_DISP, C_DT_MAX, C_DT_MIN, C_GAP, C_HEUN, C_MAXITER, C_RTOL,
-                                                 C_STRAIN, C_TOL, C_GAPTOL, N_CTL, N_WORK, W_CROSSINGS, W_ITERS, W_REBUILDS,
-                                                 W_REJECTED, W_RESID, W_RESOLVES, W_SOLVES, W_STEPS, W_VIOL,
-                                                 advance_heun)
+from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, C_GAP, C_GAPTOL, C_HEUN,
+                                                    C_MAXITER, C_RTOL, C_STRAIN, C_TOL, N_CTL, N_SEG, N_WORK, SEG_C0,
+                                                    SEG_CLOCK, SEG_END_SAMPLE, W_CROSSINGS, W_ITERS, W_LAND_MISMATCH,
+                                                    W_LAND_SOLVES, W_LANDINGS, W_REBUILDS, W_REJECTED, W_RESID,
+                                                    W_RESOLVES, W_SOLVES, W_STEPS, W_VIOL)
+from rheodem.integrators.overdamped.heun import advance_heun
 from rheodem.integrators.samples import N_SAMPLE_COLS
+from rheodem.schedule import CLOCK_STRAIN, Segment
 from rheodem.state import State
 
 _WORK_NAMES = {W_STEPS: "steps", W_SOLVES: "solves", W_ITERS: "cg_iterations", W_RESID: "max_cg_residual",
                W_REBUILDS: "list_builds", W_VIOL: "coulomb_resolves", W_REJECTED: "rejected_steps",
                W_CROSSINGS: "cutoff_crossings", W_RESOLVES: "crossing_resolves"}
+#: Counters of imposed stress on a strain clock (reported only for such runs).
+_STRESS_WORK_NAMES = {W_LANDINGS: "landing_steps", W_LAND_SOLVES: "landing_resolves",
+                      W_LAND_MISMATCH: "max_landing_step_mismatch"}
+#: A strain-limited stress segment: the largest step is that of a sample strain at
+#: eta_r = DT_MAX_VISCOSITY (the landing on the sample strains bounds it in practice).
+DT_MAX_VISCOSITY = 1e4
 
 
 class OverdampedIntegrator(Integrator):
@@ -42,7 +56,17 @@ class OverdampedIntegrator(Integrator):
         self.scheme = integ["scheme"]
         self.ctl = self._control(integ)
         self.work_counters = np.zeros(N_WORK)
-        rate0 = abs(flow.rate(0.0))
+        segs = schedule.segments
+        self._segmented = schedule.segmented
+        self._stressed = any(sg.flow.is_stress for sg in segs)
+        self._ctls = [self._control(integ, sg) for sg in segs] if self._segmented else [self.ctl]
+        self.ctl = self._ctls[0]
+        # imposed stress: the two velocity parts of the solve (warm starts, exact restarts)
+        n = system.n
+        self.U0 = np.zeros((n, 6) if self._stressed else (0, 6))
+        self.Uh = np.zeros((n, 6) if self._stressed else (0, 6))
+        self._uh_ready = False
+        rate0 = abs(flow.rate(0.0)) if not flow.is_stress else self._rate_estimate(segs[0])
         if integ["adaptive"]:
             self.dt_next = min(self.ctl[C_DT_MAX], integ["max_displacement"] / rate0) if rate0 > 0 \
                 else self.ctl[C_DT_MAX]
@@ -55,15 +79,23 @@ class OverdampedIntegrator(Integrator):
         else:
             self._events = None
 
-    def _control(self, integ: dict[str, Any]) -> np.ndarray:
-        """The kernels' step-control vector (layout ``C_*``)."""
+    def _rate_estimate(self, seg: Segment) -> float:
+        """|rate| guess of an imposed-stress segment: sigma / (mu_f (1 + 2.5 phi)), the rate of a
+        suspension without pair stresses (an upper bound of the real one)."""
+        return abs(seg.flow.amplitude) / (1.0 + 2.5 * self.system.phi)
+
+    def _control(self, integ: dict[str, Any], seg: Segment | None = None) -> np.ndarray:
+        """The kernels' step-control vector (layout ``C_*``) of the run or of one segment."""
         c = np.zeros(N_CTL)
-        sdt = self.schedule.sample_dt
+        sdt = self.schedule.sample_dt if seg is None else seg.sample_step
+        if seg is not None and seg.clock == CLOCK_STRAIN:  # sample_step is a strain: a time from the rate
+            rate = self._rate_estimate(seg)
+            sdt = seg.sample_step / rate if rate > 0 else seg.sample_step
         if integ["adaptive"]:
             c[C_DISP] = integ["max_displacement"]
             c[C_GAP] = integ["gap_fraction"]
             c[C_STRAIN] = integ["max_strain_step"]
-            c[C_DT_MAX] = sdt
+            c[C_DT_MAX] = sdt if seg is None or seg.clock != CLOCK_STRAIN else DT_MAX_VISCOSITY * sdt
             c[C_DT_MIN] = 1e-9 * sdt
             c[C_TOL] = integ["error_tolerance"]
             c[C_GAPTOL] = integ["gap_tolerance"]
@@ -79,7 +111,26 @@ class OverdampedIntegrator(Integrator):
     def start(self, state: State) -> np.ndarray:
         # warm start of the first solve: the undisturbed flow (affine velocities, spin -rate/2)
         state.omega[:, 2] = -0.5 * self.flow.rate(state.time)
+        self._prepare_segment(state)
         return self._run(state, state.time, 0, initial=True)
+
+    def begin_segment(self, state: State) -> np.ndarray:
+        """The first solve of the segment the driver has just entered (``state.segment``,
+        placed by :meth:`rheodem.schedule.Schedule.enter_segment`): its first sample."""
+        self._prepare_segment(state)
+        return self._run(state, self.schedule.clock(state), 0, initial=True)
+
+    def _prepare_segment(self, state: State) -> None:
+        """Warm starts of a segment under imposed stress: the unit-rate part starts from the
+        undisturbed unit-rate flow the first time (then it carries over, as it does not depend
+        on the stress), the rate-independent part from zero."""
+        if not (self._segmented and self.schedule.segment(state).flow.is_stress) or self._uh_ready:
+            return
+        self.Uh[:] = 0.0
+        self.Uh[:, 0] = state.position[:, 1] - self.system.y0
+        self.Uh[:, 5] = -0.5
+        self.U0[:] = 0.0
+        self._uh_ready = True
 
     def advance(self, state: State, t_stop: float, max_steps: int) -> np.ndarray:
         return self._run(state, t_stop, max_steps, initial=False)
@@ -88,20 +139,40 @@ class OverdampedIntegrator(Integrator):
         s, sch = self.system, self.schedule
         b = s.box
         U = np.ascontiguousarray(np.concatenate([state.velocity, state.omega], axis=1))
+        if self._segmented:
+            seg = sch.segment(state)
+            ctl = self._ctls[state.segment]
+            fp = sch.segment_flow(state).params()
+            sample_dt, frame_dt = seg.sample_step, seg.frame_step
+            t_end = state.segment_clock0 + seg.length
+            clock = sch.clock(state)
+            segv = np.zeros(N_SEG)
+            segv[SEG_CLOCK] = float(seg.clock)
+            segv[SEG_C0] = state.segment_clock0
+            segv[SEG_END_SAMPLE] = 1.0
+        else:
+            ctl, fp = self.ctl, self.flow.params()
+            sample_dt, frame_dt, t_end, clock = sch.sample_dt, sch.frame_dt, sch.t_end, state.time
+            segv = np.zeros(N_SEG)
         # at most one sample per solve, and one per sample time up to the stop
-        span = (min(t_stop, sch.t_end) - state.time) / sch.sample_dt
+        span = (min(t_stop, t_end) - clock) / sample_dt
         samples = np.zeros((int(min(max_steps, max(span, 0.0) + 2.0)) + 2, N_SAMPLE_COLS))
-        args = (state.position, U, state.unwrapped, s.radius, s.species, s.coef, s.prm, self.ctl, s.stokes_diag,
+        args = (state.position, U, state.unwrapped, s.radius, s.species, s.coef, s.prm, ctl, s.stokes_diag,
                 state.pair_i, state.pair_j, state.xi, state.frictional, state.nonaffine, state.max_nonaffine,
-                state.strain_travel, state.strain_total, b.lx, b.ly, b.lz, s.y0, s.phi, self.flow.params(),
-                state.time, self.dt_cur, self.dt_next, state.step, t_stop, max_steps, sch.sample_dt,
-                sch.frame_dt, sch.t_end, s.reach, s.skin, initial, samples, self.work_counters)
+                state.strain_travel, state.strain_total, b.lx, b.ly, b.lz, s.y0, s.phi, fp,
+                state.time, self.dt_cur, self.dt_next, state.step, t_stop, max_steps, sample_dt,
+                frame_dt, t_end, s.reach, s.skin, initial, samples, self.work_counters)
         if self._events is not None:
             res = self._events.advance(*args)
+            strain, rate = self.flow.strain(res[7]), self.flow.rate(res[7])
+            res = res[:12]
         else:
-            res = advance_heun(*args)
+            res = advance_heun(*args, segv, state.strain, state.rate, self.U0, self.Uh)
+            strain, rate = res[12], res[13]
+            res = res[:12]
         (state.pair_i, state.pair_j, state.xi, state.frictional, state.max_nonaffine, state.strain_travel,
          state.strain_total, state.time, self.dt_cur, self.dt_next, state.step, n_samples) = res
+        state.strain, state.rate = float(strain), float(rate)
         state.velocity[:] = U[:, :3]
         state.omega[:] = U[:, 3:]
         state.rebuilds = int(self.work_counters[W_REBUILDS])
@@ -110,6 +181,8 @@ class OverdampedIntegrator(Integrator):
     def checkpoint(self) -> dict[str, np.ndarray]:
         out = {"dt_cur": np.asarray(self.dt_cur), "dt_next": np.asarray(self.dt_next),
                "work": self.work_counters.copy()}
+        if self._stressed:
+            out.update(U0=self.U0.copy(), Uh=self.Uh.copy(), uh_ready=np.asarray(self._uh_ready))
         if self._events is not None:
             out.update(self._events.checkpoint())
         return out
@@ -117,12 +190,21 @@ class OverdampedIntegrator(Integrator):
     def restore(self, fields: dict[str, np.ndarray]) -> None:
         self.dt_cur = float(fields["dt_cur"])
         self.dt_next = float(fields["dt_next"])
-        self.work_counters[:] = fields["work"]
+        w = np.asarray(fields["work"])
+        self.work_counters[:] = 0.0
+        self.work_counters[:w.size] = w[:N_WORK]  # a checkpoint of 0.2 has fewer counters
+        if self._stressed:
+            self.U0[:] = fields["U0"]
+            self.Uh[:] = fields["Uh"]
+            self._uh_ready = bool(fields["uh_ready"])
         if self._events is not None:
             self._events.restore(fields)
 
     def work(self) -> dict[str, float]:
-        return {name: float(self.work_counters[k]) for k, name in _WORK_NAMES.items()}
+        names = dict(_WORK_NAMES)
+        if self._stressed:
+            names.update(_STRESS_WORK_NAMES)
+        return {name: float(self.work_counters[k]) for k, name in names.items()}
 
     def metadata(self) -> dict[str, Any]:
         integ = self.cfg["integrator"]
@@ -136,7 +218,8 @@ class OverdampedIntegrator(Integrator):
             meta["step_control"] = {k: integ[k] for k in keys}
         else:
             meta["dt"] = integ["dt"]
-        meta.update({k: (int(v) if k != "max_cg_residual" else v) for k, v in w.items()})
+        meta.update({k: (int(v) if k not in ("max_cg_residual", "max_landing_step_mismatch") else v)
+                     for k, v in w.items()})
         meta["cg_iterations_per_solve"] = w["cg_iterations"] / solves
         meta["solves_per_step"] = w["solves"] / max(w["steps"], 1.0)
         return meta

@@ -1,0 +1,92 @@
+"""The overdamped solve under imposed shear stress (LF_DEM's decomposition).
+
+At fixed configuration and step the right-hand side is affine in the rate, b(rate) =
+rate b_h + b_f, and so are the velocities, U = U_0 + rate U_h: two solves (each warm-started
+from its value at the previous step) and the particle stress at (U_0, 0) and (U_0 + U_h, 1)
+give the rate at which Sigma_xy equals the target (:mod:`.heun`'s docstring has the algebra).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from rheodem.integrators.overdamped.assembly import coulomb_switch, finish_step, prepare_step, right_hand_side
+from rheodem.integrators.overdamped.control import W_ITERS, W_RESID, W_SOLVES, W_VIOL
+from rheodem.integrators.overdamped.solver import active_pairs, block_preconditioner, pcg
+
+
+@nb.njit(cache=True, inline="always")
+def pair_shear_stress(stress):
+    """Symmetrised xy of the summed pair stresslets (the Stokes entry is not filled here)."""
+    s = 0.0
+    for c in range(stress.shape[0]):
+        s += 0.5 * (stress[c, 0, 1] + stress[c, 1, 0])
+    return s
+
+
+@nb.njit(cache=True)
+def stress_controlled_solve(pos, radius, species, coef, prm, stokes_diag, pair_i, pair_j, xi, fric, lx, ly, lz,
+                            delta, dt, y0, phi, sigma, geo, mode, ft_applied, ft_trial, xi_new, fric_new, b, b0,
+                            inv_blocks, U, U0, Uh, U1, stress, stats, aux_stress, aux_stats, aux_xi, aux_fric,
+                            aux_ft, want_stress, rtol, maxiter, work):
+    """Velocities and rate at fixed configuration for the imposed shear stress ``sigma``
+    (symmetrised Sigma_xy, code units), springs implicit over ``dt`` (module docstring).
+
+    ``U0``, ``Uh`` hold the warm starts and receive the two solutions; ``U`` receives
+    U_0 + rate U_h; ``stress``, ``stats``, ``xi_new``, ``fric_new`` those of :func:`finish_step`
+    at (U, rate) (the stress when ``want_stress``); the Coulomb switches as in the rate-
+    controlled solve. Returns (rate, max sliding speed, min gap time)."""
+    n = pos.shape[0]
+    volume = lx * ly * lz
+    no_status = np.zeros(0, np.int8)
+    prepare_step(pos, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz, delta, dt, prm,
+                 geo, mode, ft_applied, no_status, False, False)
+    act = active_pairs(geo, pair_i, pair_j)
+    rate = 0.0
+    vslide = 0.0
+    t_gap = 1e300
+    for attempt in range(3):
+        right_hand_side(pos, radius, pair_i, pair_j, geo, ft_applied, prm, ly, 0.0, y0, stokes_diag, b0,
+                        no_status, False)
+        right_hand_side(pos, radius, pair_i, pair_j, geo, ft_applied, prm, ly, 1.0, y0, stokes_diag, b,
+                        no_status, False)
+        for i in range(n):
+            for c in range(6):
+                b[i, c] -= b0[i, c]
+        block_preconditioner(geo, pair_i, pair_j, stokes_diag, inv_blocks)
+        it, res = pcg(Uh, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter)
+        work[W_SOLVES] += 1
+        work[W_ITERS] += it
+        if res > work[W_RESID]:
+            work[W_RESID] = res
+        it, res = pcg(U0, b0, geo, act, stokes_diag, inv_blocks, rtol, maxiter)
+        work[W_SOLVES] += 1
+        work[W_ITERS] += it
+        if res > work[W_RESID]:
+            work[W_RESID] = res
+        # the particle stress is affine in (U, rate): its values at (U_0, 0) and (U_0 + U_h, 1)
+        aux_stress[:, :, :] = 0.0
+        finish_step(U0, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, 0.0, dt, True, aux_stress,
+                    aux_stats, aux_xi, aux_fric, aux_ft)
+        s0 = pair_shear_stress(aux_stress) / volume
+        for i in range(n):
+            for c in range(6):
+                U1[i, c] = U0[i, c] + Uh[i, c]
+        aux_stress[:, :, :] = 0.0
+        finish_step(U1, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, 1.0, dt, True, aux_stress,
+                    aux_stats, aux_xi, aux_fric, aux_ft)
+        s1 = pair_shear_stress(aux_stress) / volume
+        slope = s1 - s0 + (1.0 + 2.5 * phi)  # d Sigma_xy / d rate, the Stokes part included
+        rate = (sigma - s0) / slope
+        for i in range(n):
+            for c in range(6):
+                U[i, c] = U0[i, c] + rate * Uh[i, c]
+        stress[:, :, :] = 0.0
+        viol, vslide, t_gap = finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate, dt,
+                                          want_stress, stress, stats, xi_new, fric_new, ft_trial)
+        if viol == 0 or attempt == 2:
+            break
+        work[W_VIOL] += 1
+        coulomb_switch(mode, geo, ft_applied, ft_trial)
+    return rate, vslide, t_gap
