@@ -14,6 +14,12 @@ heun / heun_events. Prints a table and writes ``benchmarks/results/cycle.json``.
     python benchmarks/bench_cycle.py                      # 4 cases x 2 schemes x 200 cycles (~20 min)
     python benchmarks/bench_cycle.py --cycles 20 --cases g0.05-rep
     python benchmarks/bench_cycle.py --schemes heun_events --cycles 10000 --cases g0.05-rep   # a 10^4-cycle run
+    python benchmarks/bench_cycle.py --particles 4000 32000 --cycles 2 --cases g0.05-rep --out \
+        benchmarks/results/cycle_scaling.json   # scaling: random packings (phi 0.40, lambda 1.4, seed 1)
+
+With ``--particles``, each N is a random packing at the same phi and radius ratio instead of
+the seed file (the paper has no larger configuration); the first cycles of a fresh packing
+cost more than later ones, so scaling figures are upper bounds of the long-run cost.
 """
 
 from __future__ import annotations
@@ -38,10 +44,13 @@ CASES = {
 }
 
 
-def case_config(case: str, scheme: str, cycles: float, seed_file: Path) -> dict:
+def case_config(case: str, scheme: str, cycles: float, seed_file: Path, particles: int = 0) -> dict:
+    """The run configuration; ``particles > 0``: a random packing of that many spheres."""
     g0, forces = CASES[case]
+    system = ({"n_particles": particles, "volume_fraction": 0.40, "size_ratio": 1.4, "seed": 1} if particles
+              else {"configuration": str(seed_file)})
     raw = {
-        "system": {"configuration": str(seed_file)},
+        "system": system,
         "flow": {"type": "oscillatory", "strain_amplitude": g0, "angular_frequency": 0.1, "cycles": cycles},
         "contact": {"friction": 0.5},
         "integrator": {"type": "overdamped", "scheme": scheme},
@@ -51,13 +60,13 @@ def case_config(case: str, scheme: str, cycles: float, seed_file: Path) -> dict:
     return raw
 
 
-def run_one(case: str, scheme: str, cycles: float, seed_file: Path, out: Path) -> dict:
+def run_one(case: str, scheme: str, cycles: float, seed_file: Path, out: Path, particles: int = 0) -> dict:
     """One run in this process: per-cycle wall times from the progress reports."""
     import numpy as np
 
     from rheodem.simulation import Simulation
 
-    sim = Simulation(case_config(case, scheme, cycles, seed_file), out, quiet=True)
+    sim = Simulation(case_config(case, scheme, cycles, seed_file, particles), out, quiet=True)
     marks: list[tuple[float, float]] = []
     t0 = time.perf_counter()
     sim.run(progress=lambda r: marks.append((r.value, time.perf_counter())))
@@ -66,13 +75,18 @@ def run_one(case: str, scheme: str, cycles: float, seed_file: Path, out: Path) -
     w = np.array([m[1] for m in marks])
     # wall time at each whole cycle (the driver reports at every cycle end); cycle 0 = the
     # first report after the t = 0 solve, so start-up and compilation are excluded
-    whole = np.arange(0, int(round(cycles)) + 1)
-    at = np.interp(whole, v, w)
-    at[0] = w[0]
-    per = np.diff(at)
+    if cycles >= 1:
+        whole = np.arange(0, int(round(cycles)) + 1)
+        at = np.interp(whole, v, w)
+        at[0] = w[0]
+        per = np.diff(at)
+        n = len(per)
+    else:  # part of a cycle (large N): its cost scaled to a whole cycle, from t = 0 (the largest rate)
+        at = np.array([w[0], w[-1]])
+        n = float(v[-1] - v[0])
+        per = np.array([(w[-1] - w[0]) / n])
     work = sim.integrator.work()
-    n = len(per)
-    tenth = max(n // 10, 1)
+    tenth = max(len(per) // 10, 1)
     return {
         "case": case, "scheme": scheme, "n_particles": sim.system.n, "volume_fraction": sim.system.phi,
         "strain_amplitude": CASES[case][0], "cycles": n, "wall_cycles_s": float(at[-1] - at[0]),
@@ -96,34 +110,36 @@ def main() -> None:
     ap.add_argument("--seed-file", type=Path, default=SEED)
     ap.add_argument("--out", type=Path, default=HERE / "results" / "cycle.json")
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/rheodem-bench-cycle"))
+    ap.add_argument("--particles", nargs="*", type=int, default=[0],
+                    help="N of random packings instead of the seed file (0: the seed file)")
     ap.add_argument("--one", nargs=2, metavar=("CASE", "SCHEME"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:  # worker: one run, JSON on stdout
         case, scheme = args.one
-        out = args.workdir / f"{case}-{scheme}"
+        n = args.particles[0]
+        out = args.workdir / f"{case}-{scheme}-{n}"
         if out.exists():
             import shutil
             shutil.rmtree(out)
-        print(json.dumps(run_one(case, scheme, args.cycles, args.seed_file, out)))
+        print(json.dumps(run_one(case, scheme, args.cycles, args.seed_file, out, n)))
         return
     results = []
-    for case in args.cases:
-        for scheme in args.schemes:
-            cmd = [sys.executable, __file__, "--one", case, scheme, "--cycles", str(args.cycles),
-                   "--seed-file", str(args.seed_file), "--workdir", str(args.workdir)]
-            proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
-            res = json.loads(proc.stdout.strip().splitlines()[-1])
-            results.append(res)
-            print(f"{case:10s} {scheme:12s} {res['cycles']:6d} cycles  {res['s_per_cycle']:.4f} s/cycle "
-                  f"({res['steps_per_cycle']:.0f} steps/cycle, {res['ms_per_step']:.3f} ms/step, "
-                  f"{res['cg_iterations_per_solve']:.1f} CG it/solve)", flush=True)
-    by = {(r["case"], r["scheme"]): r for r in results}
+    for n, case, scheme in ((n, c, s) for n in args.particles for c in args.cases for s in args.schemes):
+        cmd = [sys.executable, __file__, "--one", case, scheme, "--cycles", str(args.cycles),
+               "--seed-file", str(args.seed_file), "--workdir", str(args.workdir), "--particles", str(n)]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        res = json.loads(proc.stdout.strip().splitlines()[-1])
+        results.append(res)
+        print(f"N={res['n_particles']:<6d} {case:10s} {scheme:12s} {res['cycles']:6g} cycles  {res['s_per_cycle']:.4f} s/cycle "
+              f"({res['steps_per_cycle']:.0f} steps/cycle, {res['ms_per_step']:.3f} ms/step, "
+              f"{res['cg_iterations_per_solve']:.1f} CG it/solve)", flush=True)
+    by = {(r["n_particles"], r["case"], r["scheme"]): r for r in results}
     print()
     print("| case | N | phi | scheme | cycles | wall s | s/cycle (1-10 %, 90-100 %) | steps/cycle | ms/step "
           "| solves/step | CG it/solve | rejected | crossings/cycle | peak RSS MB | heun / new |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in results:
-        base = by.get((r["case"], "heun"))
+        base = by.get((r["n_particles"], r["case"], "heun"))
         ratio = f"{base['s_per_cycle'] / r['s_per_cycle']:.1f}x" if base is not None and r["scheme"] != "heun" else ""
         print(f"| {r['case']} | {r['n_particles']} | {r['volume_fraction']:.3f} | {r['scheme']} | {r['cycles']} | "
               f"{r['wall_cycles_s']:.1f} | {r['s_per_cycle']:.4f} ({r['s_per_cycle_first_tenth']:.4f}, "

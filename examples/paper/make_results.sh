@@ -25,6 +25,9 @@ for name in ss_repulsive ss_adhesive os_repulsive os_adhesive; do
   "$rheodem" sweep "$sweep" "$@" || status=1        # a failed case does not stop the study
   "$rheodem" collect "$here/${variant}_${name}" --quiet
   cp "$here/${variant}_${name}/results.csv" "$out/${variant}_${name}.csv"
+  if [ -f "$here/${variant}_${name}/cycles.csv" ]; then   # per-cycle eta', eta'' (OS)
+    cp "$here/${variant}_${name}/cycles.csv" "$out/${variant}_${name}_cycles.csv"
+  fi
 done
 dirs=()
 for name in ss_repulsive ss_adhesive os_repulsive os_adhesive; do dirs+=("$here/${variant}_${name}"); done
@@ -32,5 +35,10 @@ for name in ss_repulsive ss_adhesive os_repulsive os_adhesive; do dirs+=("$here/
 "$rheodem" figure budget "${dirs[@]}" --out "$out/fig3_budget.png"
 "$rheodem" figure gaps "${dirs[@]}" --out "$out/fig4_gaps.png"
 "$rheodem" figure median-gap "${dirs[@]}" --out "$out/fig5_median_gap.png"
+"$rheodem" figure clusters "$here/${variant}_os_adhesive" --out "$out/fig4c_clusters.png"  # hydrocluster snapshots
+"$rheodem" figure viscosity-n "${dirs[@]}" --out "$out/fig2n_viscosity_at_n.png"   # Fig. 2 at fixed n and at steady state
+"$rheodem" figure slope-n "${dirs[@]}" --out "$out/fig2s_slope_vs_n.png"          # fitted slope against n
+os_dirs=("$here/${variant}_os_repulsive" "$here/${variant}_os_adhesive")
+"$rheodem" figure transient "${os_dirs[@]}" --out "$out/fig6_transient.png"         # eta*(n) and its collapse
 echo "tables and figures in $out"
 exit $status

@@ -15,7 +15,7 @@ spans them with c = 1e-3 (so that Sr_crit ~ 1):
 
 The quick variant (~2 h on 2 cores): gamma0 in {0.05, 0.1}, the paper's two configurations
 (bidisperse radius ratio 1.4 and monodisperse, ../shared/configurations), omega = 0.1, OS
-until steady with a cap of 500 cycles, SS (gamma_dot = 0.01) over the forces of the
+until steady with a cap of 200 cycles (the 2-hour budget on 2 cores), SS (gamma_dot = 0.01) over the forces of the
 gamma0 = 0.1 series for 6 units of strain. The full variant (a cluster through
 ``rheodem sweep --scheduler``): also gamma0 = 0.02 and 0.2, cap 10^4 cycles, SS for 20 units
 of strain.
@@ -55,7 +55,7 @@ def write(name: str, text: str) -> None:
 
 def main() -> None:
     header = "# written by make_sweeps.py: edit that script, not this file\n"
-    for variant, gammas, configs, cap in (("quick", [0.05, 0.1], CONFIGS, 500),
+    for variant, gammas, configs, cap in (("quick", [0.05, 0.1], CONFIGS, 200),
                                           ("full", [0.02, 0.05, 0.1, 0.2], CONFIGS, 10000)):
         n_os = len(gammas) * len(configs) * len(SR)
         extra_cfg = f'"system.configuration" = {lst(configs)}\n'
