@@ -22,7 +22,12 @@ Three parts (``--part``, default all):
   2 mu E + particles (no Einstein term, ``Stress.cpp``: ``2*E_infinity/(6*M_PI)`` in its
   units), rheodem's 2 mu E (1 + 2.5 phi) + particles (MODEL.md): the same particle dynamics
   under stress control need sigma_rheodem = sigma_LFDEM + 2.5 phi <gamma_dot>, and then
-  eta_r(rheodem) = eta_r(LF_DEM) + 2.5 phi. Both runs are timed (wall seconds per unit
+  eta_r(rheodem) = eta_r(LF_DEM) + 2.5 phi. LF_DEM's units: force F_R, length a and
+  6 pi mu a = 1, so its time unit is 6 pi mu a^2 / F_R and mu = 1/(6 pi); ``-s 5r`` sets the
+  internal target to 5 / (6 pi) (``SimulationInit.cpp``: ``target_stress_input/6/M_PI``), i.e.
+  sigma = (5 / 6 pi) F_R / a^2, and the rate it reports is gamma_dot 6 pi mu a^2 / F_R: in
+  rheodem's code units (mu = a = F_R = 1) sigma = 5 / (6 pi) and gamma_dot = rate(LF_DEM) /
+  (6 pi); viscosities compare directly. Both runs are timed (wall seconds per unit
   strain, one thread: NUMBA_NUM_THREADS=1, OMP_THREAD_LIMIT=1 for CHOLMOD's OpenMP).
 - ``reversal``: a frictional suspension at phi = 0.50 (N = 500, mu_c = 0.5, weak
   repulsion) sheared at gamma_dot = 0.01, then reversed several times (a ``sequence`` flow,
@@ -59,10 +64,24 @@ ROOT = Path(__file__).resolve().parents[1]
 SEED_050 = "D3N500VF0.5Bidi1.4_0.5Cubic_1_.dat"
 
 
+REUSE = False  # --reuse: keep finished runs of the same configuration
+
+
+def _same_config(a: dict, b: dict) -> bool:
+    return json.dumps(a, sort_keys=True, default=str) == json.dumps(b, sort_keys=True, default=str)
+
+
 def _run(cfg: dict, out: Path) -> tuple[dict, float]:
-    """Run a resolved configuration into ``out`` (fresh); returns (analysis dict, wall s)."""
+    """Run a resolved configuration into ``out`` (fresh; with ``--reuse`` a finished run of the
+    same configuration there is kept, its wall time from run.json); returns ({}, wall s)."""
+    from datetime import datetime
+
     from rheodem.simulation import Simulation
 
+    meta = json.loads((out / "run.json").read_text()) if (out / "run.json").is_file() else {}
+    if REUSE and meta.get("status") == "finished" and _same_config(meta["config"], json.loads(json.dumps(cfg))):
+        print(f"reusing the finished run in {out}")
+        return {}, (datetime.fromisoformat(meta["finished"]) - datetime.fromisoformat(meta["started"])).total_seconds()
     if out.exists():
         shutil.rmtree(out)
     t0 = time.perf_counter()
@@ -228,8 +247,13 @@ def lfdem(args) -> list[dict]:
           "viscosity_parts": {n: float(data[keep, col[n]].mean()) for n in names if n.startswith("Viscosity(")}}
     rows.append(lf)
     # rheodem on the same configuration, matched parameters
-    for label, sig in (("rheodem, sigma + 2.5 phi <rate>", sigma_lf + 2.5 * phi * lf["rate"]),
-                       ("rheodem, same sigma", sigma_lf)):
+    # LF_DEM's units -> rheodem's code units (mu = a = F_R = 1): stress and rate / (6 pi)
+    unit = 6.0 * math.pi
+    lf["sigma_code_units"] = sigma_lf / unit
+    lf["rate_code_units"] = lf["rate"] / unit
+    lf["rate_code_units_err"] = lf["rate_err"] / unit
+    for label, sig in (("rheodem, sigma + 2.5 phi <rate>", (sigma_lf + 2.5 * phi * lf["rate"]) / unit),
+                       ("rheodem, same sigma", sigma_lf / unit)):
         raw = {
             "system": {"configuration": str(conf), "configuration_axes": "lfdem"},
             "flow": {"type": "stress", "shear_stress": sig, "strain": args.lfdem_strain},
@@ -258,8 +282,8 @@ def lfdem(args) -> list[dict]:
     summary = {"eta_r_rheodem_corrected": c["eta_r"], "eta_r_lfdem_plus_einstein": lf["eta_r_plus_einstein"],
                "difference": c["eta_r"] - lf["eta_r_plus_einstein"], "combined_err": comb,
                "within_2_sigma": abs(c["eta_r"] - lf["eta_r_plus_einstein"]) <= 2 * comb,
-               "rate_difference": c["rate"] - lf["rate"],
-               "rate_combined_err": math.hypot(c["rate_err"] or 0.0, lf["rate_err"])}
+               "rate_difference_code_units": c["rate"] - lf["rate_code_units"],
+               "rate_combined_err_code_units": math.hypot(c["rate_err"] or 0.0, lf["rate_code_units_err"])}
     rows.append({"code": "comparison", **summary})
     print(f"\n(b) against LF_DEM {commit[:10]}: N = 200, phi = 0.45, repulsion + mu_c = 1, sigma = 5 F_R/a^2, "
           f"strain {args.lfdem_strain:g} (discard {args.lfdem_discard:g})")
@@ -271,7 +295,8 @@ def lfdem(args) -> list[dict]:
               f"{r['eta_r_minus_einstein']:>14.3f}{'':>7} {r['rate']:>9.5f} ± {r['rate_err']:<6.5f} "
               f"{r['s_per_unit_strain']:>9.2f}")
     print(f"eta_r: rheodem {c['eta_r']:.3f} vs LF_DEM + 2.5 phi {lf['eta_r_plus_einstein']:.3f}: difference "
-          f"{summary['difference']:+.3f}, combined error {comb:.3f}")
+          f"{summary['difference']:+.3f}, combined error {comb:.3f}; rate (code units): rheodem {c['rate']:.5f} vs "
+          f"LF_DEM {lf['rate_code_units']:.5f} ± {lf['rate_code_units_err']:.5f}")
     return rows
 
 
@@ -316,7 +341,12 @@ def reversal(args) -> list[dict]:
     contact = np.mean(parts["contact"], axis=0)
     hydro = np.mean(parts["hydro"], axis=0)
     steady = float(np.mean(eta[grid >= 0.6 * seg_strain]))
-    k_min = int(np.argmin(eta))
+    # the first solve after the reversal still carries the forward contact springs (their stress
+    # over the reversed rate is negative); the transient's minimum is taken once they have
+    # unloaded (contact part >= 0 again), the instantaneous value is reported apart
+    unloaded = np.nonzero(contact >= 0.0)[0]
+    k_unload = int(unloaded[0]) if unloaded.size else 0
+    k_min = k_unload + int(np.argmin(eta[k_unload:]))
     rec = {}
     for frac in (0.5, 0.9):
         lev = eta[k_min] + frac * (steady - eta[k_min])
@@ -328,6 +358,7 @@ def reversal(args) -> list[dict]:
            "n_particles": run.n_particles, "reversals": len(curves), "strain_per_segment": seg_strain,
            "eta_steady_forward": forward.eta_r, "eta_steady_forward_err": forward.eta_r_err,
            "eta_just_after": float(eta[0]), "eta_at_0.01": float(np.interp(0.01, grid, eta)),
+           "strain_springs_unloaded": float(grid[k_unload]),
            "eta_min": float(eta[k_min]), "strain_min": float(grid[k_min]),
            "eta_min_over_steady": float(eta[k_min] / steady), "eta_steady_after": steady,
            "recovery_strain_50": rec[0.5], "recovery_strain_90": rec[0.9],
@@ -345,7 +376,8 @@ def reversal(args) -> list[dict]:
     print(f"\n(c) shear reversal, phi = {row['phi']:.3f}, N = {row['n_particles']}, mu_c = 0.5, "
           f"{len(curves)} reversals averaged, gamma_dot = {rate}")
     print(f"  eta_r steady before: {forward.eta_r:.2f} ± {forward.eta_r_err:.2f}; just after the reversal "
-          f"{eta[0]:.2f}, at strain 0.01 {row['eta_at_0.01']:.2f}; minimum {eta[k_min]:.2f} "
+          f"{eta[0]:.2f} (forward springs still loaded; unloaded by strain {grid[k_unload]:.3f}), at strain 0.01 "
+          f"{row['eta_at_0.01']:.2f}; minimum {eta[k_min]:.2f} "
           f"({100 * row['eta_min_over_steady']:.0f} % of steady) at strain {grid[k_min]:.3f}")
     print(f"  recovered 50 % / 90 % of the way back at strain {rec[0.5]} / {rec[0.9]}; steady after "
           f"{steady:.2f}; contact part: {contact[0]:.2f} -> min {contact[k_c]:.2f} at {grid[k_c]:.3f} -> "
@@ -374,12 +406,16 @@ def main() -> int:
     ap.add_argument("--lfdem-reuse", action="store_true",
                     help="(b): reuse finished LF_DEM runs of the same parameters in --out (their wall times too)")
     ap.add_argument("--lfdem-method", type=int, default=0, help="(b): LF_DEM integration_method (0 Euler)")
+    ap.add_argument("--reuse", action="store_true",
+                    help="keep finished rheodem runs of the same configuration found in --out (and their wall times)")
     ap.add_argument("--reversals", type=int, default=4, help="(c): number of reversals averaged")
     ap.add_argument("--reversal-strain", type=float, default=4.0, help="(c): strain of each segment")
     ap.add_argument("--out", default="/tmp/rheodem-validate-stress")
     ap.add_argument("--shared", default=str(ROOT.parent / "shared" / "configurations"))
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "validation_stress.json"))
     args = ap.parse_args()
+    global REUSE
+    REUSE = args.reuse
     Path(args.out).mkdir(parents=True, exist_ok=True)
     path = Path(args.json)
     ok = True

@@ -181,7 +181,12 @@ def test_stress_run_at_the_measured_stress_gives_the_rate_runs_viscosity(tmp_pat
     assert 0 < err < 0.15 * a["eta_r"]
     assert abs(a["eta_r"] - b["eta_r"]) < 3.0 * err
     assert abs(b["rate"] - 0.01) < 3.0 * b["rate_err"] + 3.0 * 0.01 * err / a["eta_r"]
-    assert np.allclose(open_run(tmp_path / "stress").stress["sxy"], sigma, rtol=1e-9)
+    st = open_run(tmp_path / "stress").stress
+    assert np.allclose(st["sxy"], sigma, rtol=1e-9)
+    # every sample strain is visited (the rate falls and rises along the run: a step whose solved
+    # rate comes out below its guess must still land on the sample strain, not creep up on it)
+    k = np.round(st["strain_total"] * 20.0)
+    assert np.array_equal(k, np.arange(len(k))) and np.allclose(st["strain_total"], k / 20.0, rtol=0, atol=1e-12)
 
 
 # ------------------------------------------------------------------------- segmented analysis

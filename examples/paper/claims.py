@@ -186,6 +186,31 @@ def clusters(rows) -> list[dict[str, Any]]:
     return out
 
 
+def transients(rows, cycles, window: int = 10) -> list[dict[str, Any]]:
+    """Collapse of eta*(n) per group (series differing in gamma0 and force only) onto
+    n Sr^alpha gamma0^beta: exponents with 95 % bootstrap intervals, quality Q against its noise
+    floor and against the plain variables n, n/Sr, n*Sr, and the long-time values reached."""
+    from rheodem.sweep.figures import transient_collapses
+
+    out = []
+    for label, g, tc in transient_collapses(rows, cycles, window=window, n_bootstrap=100):
+        eta_end = np.array([float(np.mean(c.eta_star[-window:])) for c in g])
+        row = {"group": label, "n_cases": len(g), "states": {s: sum(c.state == s for c in g)
+                                                            for s in sorted({c.state for c in g})},
+               "eta_end_min": float(eta_end.min()), "eta_end_max": float(eta_end.max()),
+               "n_max": int(max(c.n[-1] for c in g))}
+        if isinstance(tc, str):
+            row["error"] = tc
+        else:
+            row.update({"alpha": tc.alpha, "alpha_ci": list(tc.alpha_ci), "beta": tc.beta,
+                        "beta_fitted": tc.beta_fitted, "beta_ci": list(tc.beta_ci) if tc.beta_fitted else None,
+                        "quality": tc.quality, "noise_floor": tc.noise_floor, "coverage": tc.coverage,
+                        "collapsed": tc.collapsed, "quality_reference": tc.quality_reference,
+                        "n_included": int(np.sum(tc.included)), "excluded": {str(k): v for k, v in tc.excluded.items()}})
+        out.append(row)
+    return out
+
+
 def run_lengths(rows, cycles) -> list[dict[str, Any]]:
     """Per OS sweep kind: cases, how many stopped steady / at the cap, cycles run."""
     out = []
@@ -218,7 +243,8 @@ def main() -> None:
     res = {"run_lengths": run_lengths(rows_os, cycles), "steady_shear": steady_shear(rows),
            "oscillatory_slopes": oscillatory_slopes(rows, cycles) if cycles is not None else [],
            "budgets": budgets(rows), "microstructure": microstructure(rows),
-           "median_gap": median_gap_vs_sr(rows), "clusters": clusters(rows)}
+           "median_gap": median_gap_vs_sr(rows), "clusters": clusters(rows),
+           "transients": transients(rows, cycles) if cycles is not None else []}
 
     print("## Run lengths (OS)\n\n| kind | cases | steady | at cap | other | cycles min / median / max |")
     print("| --- | --- | --- | --- | --- | --- |")
@@ -264,6 +290,21 @@ def main() -> None:
         print(f"| {r['series']} | Sr {_f(r['sr_lowest'], 2)}: {_f(r['largest_lowest'], 2)} ({r['spanning_lowest']}) | "
               f"Sr {_f(r['sr_highest'], 2)}: {_f(r['largest_highest'], 2)} ({r['spanning_highest']}) | "
               f"{r['n_spanning']} of {r['n_cases']} |")
+    print("\n## Transient: collapse of eta*(n) onto n Sr^alpha gamma0^beta\n\n| group | cases | states | alpha "
+          "(95 % CI) | beta (95 % CI) | Q / noise floor | Q of n, n/Sr, n*Sr | collapsed | eta* at the end |\n"
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in res["transients"]:
+        states = ", ".join(f"{k} {v}" for k, v in r["states"].items())
+        if "error" in r:
+            print(f"| {r['group']} | {r['n_cases']} | {states} | {r['error']} | | | | | |")
+            continue
+        q = r["quality_reference"]
+        beta = (f"{_f(r['beta'])} [{_f(r['beta_ci'][0])}, {_f(r['beta_ci'][1])}]" if r["beta_fitted"]
+                else "0 (fixed)")
+        print(f"| {r['group']} | {r['n_included']} of {r['n_cases']} | {states} | {_f(r['alpha'])} "
+              f"[{_f(r['alpha_ci'][0])}, {_f(r['alpha_ci'][1])}] | {beta} | {_f(r['quality'])} / "
+              f"{_f(r['noise_floor'])} | {_f(q.get('n'))}, {_f(q.get('n/Sr'))}, {_f(q.get('n*Sr'))} | "
+              f"{r['collapsed']} | {r['eta_end_min']:.3f}–{r['eta_end_max']:.3f} |")
     if args.json:
         args.json.write_text(json.dumps(res, indent=1, default=lambda o: o if not isinstance(o, np.generic)
                                         else o.item()) + "\n")

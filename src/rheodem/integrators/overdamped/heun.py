@@ -247,8 +247,10 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
         target = clock
         if final:
             dt = ctl[C_DT_MIN]  # the end: a sample only, nothing moves or is committed
+            dt_bound = dt
         else:
             dt = dt_next if dt_next > ctl[C_DT_MIN] else ctl[C_DT_MIN]
+            dt_bound = dt  # the step control's bound, before any clipping to the schedule
             target = clip_target_from(clock, c0, sample_dt, frame_dt, t_end, eps_t)
             if strain_clock:  # a first guess from the last rate; the solve below lands the step
                 if abs(rate) > 0.0 and dt * abs(rate) >= target - clock:
@@ -274,9 +276,11 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
                 pos, radius, species, coef, prm, stokes_diag, pair_i, pair_j, xi, fric, lx, ly, lz, delta, dt, y0,
                 phi, sigma, geo, mode, ft_applied, ft_trial, xi_new, fric_new, b, b0, inv_blocks, U, U0, Uh, U1,
                 stress, stats, aux_stress, aux_stats, aux_xi, aux_fric, aux_ft, on_sample, rtol, maxiter, work)
-            if strain_clock and not final and abs(rate) * dt >= (target - clock) * (1.0 - land_tol):
-                # the step reaches the next sample strain: solve again until the step that lands
-                # there and the step of the solve agree (secant on g(dt) = dt - togo / |rate(dt)|)
+            if strain_clock and not final and abs(rate) * dt_bound >= (target - clock) * (1.0 - land_tol):
+                # the next sample strain is within the step control's bound at the solved rate
+                # (also when the rate fell below the guess's: else the clock would creep up on
+                # the sample strain geometrically): solve again until the step that lands there
+                # and the step of the solve agree (secant on g(dt) = dt - togo / |rate(dt)|)
                 togo = target - clock
                 work[W_LANDINGS] += 1
                 dt_a = dt
