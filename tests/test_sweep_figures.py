@@ -217,9 +217,18 @@ def test_viscosity_at_fixed_cycle_numbers():
     rows, table = _transient_tables()
     got = viscosity_at_cycles(rows, table, ns=(40, 400), window=10)
     rep = {(s.key[3], s.n): s for s in got if s.kind == "repulsive"}   # key: kind, sweep, flow, g0, ...
-    # gamma0 = 0.05: three cases capped at 300 cycles -> longest common n is 300, absent at n = 400
-    assert {k[1] for k in rep if k[0] == 0.05} == {40, 300, 400, "final"}
-    assert rep[(0.05, 400)].sr.size == 6 and rep[(0.05, 40)].sr.size == 9 and rep[(0.05, 300)].sr.size == 9
+    # gamma0 = 0.05: three cases capped at 300 cycles -> longest common n is 300; n = 400 is left out
+    # (those three have no value there), the six steady ones enter every n with their plateaus
+    assert {k[1] for k in rep if k[0] == 0.05} == {40, 300, "final"}
+    assert rep[(0.05, 40)].sr.size == 9 and rep[(0.05, 300)].sr.size == 9
+    # gamma0 = 0.2 (all nine steady at cycle 600): beyond their stop they hold their plateaus
+    late = {s.n: s for s in viscosity_at_cycles(rows, table, ns=(40, 800), window=10)
+            if s.kind == "repulsive" and s.key[3] == 0.2}
+    by_case = {c.case: c for c in case_cycle_series(rows, table)}
+    assert late[800].sr.size == 9
+    assert all(late[800].eta[i] == by_case[h].final[0] for i, h in enumerate(late[800].cases))
+    assert 800 not in {s.n for s in viscosity_at_cycles(rows, table, ns=(40, 800), window=10)
+                       if s.kind == "repulsive" and s.key[3] == 0.05}   # its capped cases stopped at 300
     assert {k[1] for k in rep if k[0] == 0.2} == {40, 400, 600, "final"}
     # the value after n cycles is the mean of cycles n - 9 .. n
     c = [c for c in case_cycle_series(rows, table) if c.case == "013er3"][0]

@@ -59,6 +59,17 @@ def _config_label(row: dict[str, Any]) -> str:
     return f"λ = {lam:g}" if isinstance(lam, (int, float)) else "random packing"
 
 
+def _clean_label(label: str) -> str:
+    """A series label of the figures without TeX, paths and the keys every case shares."""
+    import re
+
+    label = (label.replace("$\\gamma_0$", "γ0").replace("$\\omega$", "ω").replace("$\\lambda$", "λ"))
+    label = re.sub(r"configuration=\S*Mono\S*", "λ = 1", label)
+    label = re.sub(r"configuration=\S*Bidi1\.4\S*", "λ = 1.4", label)
+    label = re.sub(r"\s*(max_cycles|ω)=\S+", "", label)
+    return label.strip()
+
+
 def _os_label(row: dict[str, Any]) -> str:
     return f"γ0 = {row.get('strain_amplitude'):g}, {_config_label(row)}"
 
@@ -92,8 +103,7 @@ def oscillatory_slopes(rows, cycles, ns=(40, 400)) -> list[dict[str, Any]]:
     out = []
     for s in viscosity_at_cycles(rows, cycles, ns):
         f = s.fit
-        row = {"kind": s.kind, "series": s.label.replace("$\\gamma_0$", "γ0").replace("$\\omega$", "ω")
-               .replace("$\\lambda$", "λ"), "n": s.n, "n_cases": int(s.sr.size),
+        row = {"kind": s.kind, "series": _clean_label(s.label), "n": s.n, "n_cases": int(s.sr.size),
                "states": {k: s.state.count(k) for k in sorted(set(s.state))}}
         if f is not None:
             lo, hi = f.slope_ci
@@ -195,7 +205,7 @@ def transients(rows, cycles, window: int = 10) -> list[dict[str, Any]]:
     out = []
     for label, g, tc in transient_collapses(rows, cycles, window=window, n_bootstrap=100):
         eta_end = np.array([float(np.mean(c.eta_star[-window:])) for c in g])
-        row = {"group": label, "n_cases": len(g), "states": {s: sum(c.state == s for c in g)
+        row = {"group": _clean_label(label), "n_cases": len(g), "states": {s: sum(c.state == s for c in g)
                                                             for s in sorted({c.state for c in g})},
                "eta_end_min": float(eta_end.min()), "eta_end_max": float(eta_end.max()),
                "n_max": int(max(c.n[-1] for c in g))}
@@ -206,7 +216,7 @@ def transients(rows, cycles, window: int = 10) -> list[dict[str, Any]]:
                         "beta_fitted": tc.beta_fitted, "beta_ci": list(tc.beta_ci) if tc.beta_fitted else None,
                         "quality": tc.quality, "noise_floor": tc.noise_floor, "coverage": tc.coverage,
                         "collapsed": tc.collapsed, "quality_reference": tc.quality_reference,
-                        "n_included": int(np.sum(tc.included)), "excluded": {str(k): v for k, v in tc.excluded.items()}})
+                        "n_included": int(np.size(tc.included)), "excluded": {str(k): v for k, v in tc.excluded.items()}})
         out.append(row)
     return out
 

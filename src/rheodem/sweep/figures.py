@@ -636,15 +636,28 @@ def case_cycle_series(rows: list[dict[str, Any]], cycles: Any) -> list[CaseCycle
 
 
 def _value_at(c: CaseCycles, n: int, window: int) -> tuple[float, float] | None:
-    """Mean and block-averaged error of |eta*| over cycles n - window + 1 .. n (None if not all run)."""
+    """Mean and block-averaged error of |eta*| over cycles n - window + 1 .. n (None if not all run).
+
+    A case that stopped because it was steady (``until_steady``: the drift test passed) before
+    n enters with its plateau: it would have stayed there, which is what the test asserts.
+    """
     from rheodem.analysis.statistics import block_average
 
+    if c.n[-1] < n and c.state == "steady" and c.final is not None:
+        return c.final
     lo = n - window
     sel = (c.n > lo) & (c.n <= n)
     if int(sel.sum()) < window or c.n[-1] < n:
         return None
     b = block_average(c.eta_star[sel])
     return float(b.mean), float(b.err) if math.isfinite(b.err) else 0.0
+
+
+def _longest_common_n(g: Sequence[CaseCycles]) -> int:
+    """The longest cycle number at which every case of a series has a value: the shortest run
+    among those that did not stop steady (a steady case holds its plateau), else the longest."""
+    running = [int(c.n[-1]) for c in g if c.state != "steady"]
+    return min(running) if running else int(max(c.n[-1] for c in g))
 
 
 @dataclass
@@ -696,7 +709,8 @@ def viscosity_at_cycles(rows: list[dict[str, Any]], cycles: Any, ns: Sequence[in
 
     The value after n cycles is the mean of cycles ``n - window + 1 .. n`` (what the plateau
     of a run stopped at n would be), its error the block-averaged standard error; a case
-    enters at n only when it ran all of those cycles.
+    enters at n when it ran all of those cycles, or when it stopped steady before n (with its
+    plateau); a cycle number is kept only where every case of the series has a value.
     """
     if window < 1:
         raise FigureError(f"window must be >= 1 cycle, got {window}")
@@ -707,8 +721,8 @@ def viscosity_at_cycles(rows: list[dict[str, Any]], cycles: Any, ns: Sequence[in
     for key, g in _grouped(case_cycle_series(rows, cycles)).items():
         g = sorted(g, key=lambda c: c.sr)
         levels: list[int | str] = sorted({int(n) for n in ns})
-        if common:
-            nc = int(min(c.n[-1] for c in g))
+        if common:  # the longest n every case reached or was steady by
+            nc = _longest_common_n(g)
             if nc >= window and nc not in levels:
                 levels.append(nc)
         if final:
@@ -720,8 +734,8 @@ def viscosity_at_cycles(rows: list[dict[str, Any]], cycles: Any, ns: Sequence[in
                 v = c.final if lev == "final" else _value_at(c, int(lev), window)
                 if v is not None:
                     pts.append((c.sr, v[0], v[1], c.state, c.case))
-            if not pts:
-                continue
+            if not pts or (lev != "final" and len(pts) < len(g)):
+                continue  # a cycle number enters only where the whole series has a value
             sr = np.array([p[0] for p in pts])
             eta = np.array([p[1] for p in pts])
             err = np.array([p[2] for p in pts])
@@ -828,7 +842,7 @@ def slopes_vs_cycles(rows: list[dict[str, Any]], cycles: Any, ns: Sequence[int] 
         raise FigureError(f"window must be >= 1 cycle, got {window}")
     out: list[SlopeSeries] = []
     for key, g in _grouped(case_cycle_series(rows, cycles)).items():
-        nc = int(min(c.n[-1] for c in g))
+        nc = _longest_common_n(g)
         if ns is None:
             if nc < window:
                 continue
