@@ -67,17 +67,21 @@ base = "case_os.toml"
 "flow.strain_amplitude" = {lst(gammas)}
 {extra_cfg}"repulsion.sr" = {lst(SR)}
 ''')
-        # adhesive: A (= F_r) per gamma0 for the same target Sr_attr: zip gamma0 with A
+        # adhesive: A (= F_r) per gamma0 for the same target Sr_attr: zip gamma0 with A. The quick
+        # variant runs the adhesive OS cases on the bidisperse configuration only: they are the
+        # dearest (aggregates, contacts), and both configurations do not fit the 2-hour budget
+        adh_configs = configs if variant == "full" else configs[:1]
+        adh_cfg = f'"system.configuration" = {lst(adh_configs)}\n'
         g_zip = [g for g in gammas for _ in SR]
         a_zip = [hamaker(g, s) for g in gammas for s in SR]
-        write(f"{variant}_os_adhesive.toml", header + f'''description = "{variant}: OS, adhesive (F_r = A), target Sr_attr 1e-4 .. 1e1 x gamma0 x configuration, until steady (cap {cap} cycles)"
+        write(f"{variant}_os_adhesive.toml", header + f'''description = "{variant}: OS, adhesive (F_r = A), target Sr_attr 1e-4 .. 1e1 x gamma0 x configuration{'' if variant == 'full' else ' (bidisperse)'}, until steady (cap {cap} cycles)"
 base = "case_os.toml"
 # A = b gamma0 omega / (k_a Sr_attr), k_a = 1 / (12 <h>^2 + 12 eps^2) = {K_A:.3f} at <h> = 0.07, eps = 0.1
 # (targets {lst(SR)}); the measured Sr_attr uses each run's median gap
 
 [grid]
 "flow.max_cycles" = [{cap}.0]
-{extra_cfg}
+{adh_cfg}
 [zip]
 "flow.strain_amplitude" = {lst(g_zip)}
 "attraction.hamaker" = {lst(a_zip)}

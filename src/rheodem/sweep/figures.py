@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -197,6 +198,8 @@ def _viscosity(row: dict[str, Any]) -> tuple[float | None, float | None]:
 #: cases that differ only in these belong to one series.
 FORCE_KEYS = frozenset({"repulsion.sr", "repulsion.force", "attraction.hamaker", "system.seed"})
 _KEY_SHOWN = {"flow.strain_amplitude", "flow.angular_frequency", "system.size_ratio", "flow.type"}
+#: Swept keys that are not physics (a run-length cap): kept in the series key, not in labels.
+_KEY_HIDDEN = {"flow.max_cycles", "flow.max_strain"}
 
 
 def _other_keys(row: dict[str, Any]) -> list[tuple[str, Any]]:
@@ -235,7 +238,13 @@ def _series_label(row: dict[str, Any], many_sweeps: bool, with_amplitude: bool =
     if row.get("system.size_ratio") is not None:
         lab += f" $\\lambda$={row['system.size_ratio']:g}"
     for k, v in _other_keys(row):
-        if k not in _KEY_SHOWN:
+        if k in _KEY_SHOWN or k in _KEY_HIDDEN:
+            continue
+        if k == "system.configuration":  # a file: its name, or the authors' packing tag in it
+            stem = Path(str(v)).stem
+            m = re.search(r"(Bidi[0-9.]+|Mono)", stem)
+            lab += f" {m.group(1) if m else stem}"
+        else:
             lab += f" {k.partition('.')[2]}={v:g}" if isinstance(v, (int, float)) else f" {k.partition('.')[2]}={v}"
     if many_sweeps:
         lab += f" [{row.get('sweep')}]"
