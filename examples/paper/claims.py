@@ -89,12 +89,12 @@ def steady_shear(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for key, g in _series(rows, kind, "steady").items():
             sr = np.array([relative_rate(r) for r in g], float)
             eta = np.array([r["eta_r"] for r in g], float)
-            err = np.array([r.get("eta_r_err") or math.nan for r in g], float)
+            err = np.array([_num(r.get("eta_r_err")) for r in g], float)
             fit = fit_power_law(sr, eta)
             out.append({"kind": kind, "series": _config_label(g[0]), "n_cases": len(g), "sr_min": sr.min(),
                         "sr_max": sr.max(), "slope": fit.slope, "slope_err": fit.slope_err,
                         "eta_min": eta.min(), "eta_max": eta.max(), "eta_err_median": float(np.nanmedian(err)),
-                        "strain": float(np.nanmedian([r.get("strain") or math.nan for r in g]))})
+                        "strain": float(np.nanmedian([_num(r.get("strain")) for r in g]))})
     return out
 
 
@@ -121,45 +121,53 @@ def _fraction(r: dict[str, Any], names: tuple[str, ...]) -> float:
     return part / tot if tot else math.nan
 
 
-def budgets(rows) -> list[dict[str, Any]]:
-    """Share of the viscosity (eta_R in SS, eta'_R in OS) carried by contacts and by the
-    interparticle forces, per (flow, kind): median and largest over the cases."""
+def _num(v: Any) -> float:
+    """A table value as a float; nan where it is missing (but 0 stays 0)."""
+    return math.nan if v is None or v == "" else float(v)
+
+
+def _by_flow_and_kind(rows) -> list[tuple[str, str, list[dict[str, Any]]]]:
+    """(flow, kind, rows) for each non-empty combination, SS before OS, repulsive first."""
     out = []
     for flow in ("steady", "oscillatory"):
         for kind in KINDS:
             g = [r for r in rows if r.get("flow") == flow and case_kind(r) == kind]
-            if not g:
-                continue
-            con = np.array([_fraction(r, ("contact_normal", "contact_tangential")) for r in g])
-            ipf = np.array([_fraction(r, ("repulsion", "attraction")) for r in g])
-            lub = np.array([_fraction(r, ("lubrication",)) for r in g])
-            out.append({"flow": flow, "kind": kind, "n_cases": len(g),
-                        "contact_median": float(np.nanmedian(con)), "contact_max": float(np.nanmax(np.abs(con))),
-                        "interparticle_median": float(np.nanmedian(ipf)),
-                        "interparticle_max": float(np.nanmax(np.abs(ipf))),
-                        "lubrication_median": float(np.nanmedian(lub))})
+            if g:
+                out.append((flow, kind, g))
+    return out
+
+
+def budgets(rows) -> list[dict[str, Any]]:
+    """Share of the viscosity (eta_R in SS, eta'_R in OS) carried by contacts and by the
+    interparticle forces, per (flow, kind): median and largest over the cases."""
+    out = []
+    for flow, kind, g in _by_flow_and_kind(rows):
+        con = np.array([_fraction(r, ("contact_normal", "contact_tangential")) for r in g])
+        ipf = np.array([_fraction(r, ("repulsion", "attraction")) for r in g])
+        lub = np.array([_fraction(r, ("lubrication",)) for r in g])
+        out.append({"flow": flow, "kind": kind, "n_cases": len(g),
+                    "contact_median": float(np.nanmedian(con)), "contact_max": float(np.nanmax(np.abs(con))),
+                    "interparticle_median": float(np.nanmedian(ipf)),
+                    "interparticle_max": float(np.nanmax(np.abs(ipf))),
+                    "lubrication_median": float(np.nanmedian(lub))})
     return out
 
 
 def microstructure(rows) -> list[dict[str, Any]]:
     """Mean overlap, <rr>_xy at gamma = 0 (OS), median gap vs Sr_attr, hydroclusters."""
     out = []
-    for flow in ("steady", "oscillatory"):
-        for kind in KINDS:
-            g = [r for r in rows if r.get("flow") == flow and case_kind(r) == kind]
-            if not g:
-                continue
-            ov = np.array([r.get("mean_overlap") or math.nan for r in g], float)
-            d = {"flow": flow, "kind": kind, "n_cases": len(g), "mean_overlap_median": float(np.nanmedian(ov)),
-                 "mean_overlap_max": float(np.nanmax(ov))}
-            if flow == "oscillatory":
-                fx = np.array([r.get("fabric_xy_zero_strain") or math.nan for r in g], float)
-                fe = np.array([r.get("fabric_xy_zero_strain_err") or math.nan for r in g], float)
-                ok = np.isfinite(fx) & np.isfinite(fe)
-                d.update(fabric_xy_abs_median=float(np.nanmedian(np.abs(fx))),
-                         fabric_xy_abs_max=float(np.nanmax(np.abs(fx))),
-                         fabric_within_2err=int(np.sum(np.abs(fx[ok]) <= 2 * fe[ok])), fabric_n=int(ok.sum()))
-            out.append(d)
+    for flow, kind, g in _by_flow_and_kind(rows):
+        ov = np.array([_num(r.get("mean_overlap")) for r in g], float)
+        d = {"flow": flow, "kind": kind, "n_cases": len(g), "mean_overlap_median": float(np.nanmedian(ov)),
+             "mean_overlap_max": float(np.nanmax(ov))}
+        if flow == "oscillatory":
+            fx = np.array([_num(r.get("fabric_xy_zero_strain")) for r in g], float)
+            fe = np.array([_num(r.get("fabric_xy_zero_strain_err")) for r in g], float)
+            ok = np.isfinite(fx) & np.isfinite(fe)
+            d.update(fabric_xy_abs_median=float(np.nanmedian(np.abs(fx))),
+                     fabric_xy_abs_max=float(np.nanmax(np.abs(fx))),
+                     fabric_within_2err=int(np.sum(np.abs(fx[ok]) <= 2 * fe[ok])), fabric_n=int(ok.sum()))
+        out.append(d)
     return out
 
 
@@ -171,7 +179,7 @@ def median_gap_vs_sr(rows) -> list[dict[str, Any]]:
     for kind in KINDS:
         for _key, g in _series(rows, kind, "oscillatory").items():
             sr = np.array([relative_rate(r) for r in g], float)
-            h = np.array([r.get("median_gap") or math.nan for r in g], float)
+            h = np.array([_num(r.get("median_gap")) for r in g], float)
             ok = np.isfinite(h)
             if ok.sum() < 3:
                 continue

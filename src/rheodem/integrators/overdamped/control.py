@@ -78,3 +78,12 @@ def radius_range(radius):
         if radius[i] < amin:
             amin = radius[i]
     return amin, amax
+
+
+@nb.njit(cache=True, inline="always")
+def count_solve(work, it, res):
+    """Book one CG solve in the work counters: iterations and the largest final residual."""
+    work[W_SOLVES] += 1
+    work[W_ITERS] += it
+    if res > work[W_RESID]:
+        work[W_RESID] = res

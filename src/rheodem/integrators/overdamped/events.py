@@ -57,8 +57,8 @@ from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_F
 from rheodem.integrators.overdamped.crossings import (crossing_weights, find_crossings, gap_error, list_gaps,
                                                       nonaffine_error)
 from rheodem.integrators.overdamped.control import (C_DT_MAX, C_DT_MIN, C_GAP, C_GAPTOL, C_MAXITER, C_RTOL,
-                                                    C_STRAIN, C_TOL, W_CROSSINGS, W_ITERS, W_REBUILDS, W_REJECTED,
-                                                    W_RESID, W_SOLVES, W_STEPS, W_VIOL, clip_target, on_sample_time,
+                                                    C_STRAIN, C_TOL, W_CROSSINGS, W_REBUILDS, W_REJECTED,
+                                                    W_STEPS, W_VIOL, clip_target, count_solve, on_sample_time,
                                                     radius_range)
 from rheodem.integrators.overdamped.solver import active_pairs, factor_blocks, pcg_factored
 from rheodem.integrators.samples import sample_row
@@ -102,10 +102,7 @@ def _solve_start(pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly
             factor_blocks(geo, act, stokes_diag, inv_blocks)
         it, res = pcg_factored(U, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter, cg_work[0], cg_work[1],
                                cg_work[2], cg_work[3])
-        work[W_SOLVES] += 1
-        work[W_ITERS] += it
-        if res > work[W_RESID]:
-            work[W_RESID] = res
+        count_solve(work, it, res)
         stress[:, :, :] = 0.0
         viol, vslide, t_gap = finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate, dt,
                                           want_stress, stress, stats, xi1, fric1, ft_trial)
@@ -205,10 +202,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                     factor_age[0] = 0
                 it, res = pcg_factored(k2, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter, cg_work[0],
                                        cg_work[1], cg_work[2], cg_work[3])
-                work[W_SOLVES] += 1
-                work[W_ITERS] += it
-                if res > work[W_RESID]:
-                    work[W_RESID] = res
+                count_solve(work, it, res)
                 err = nonaffine_error(U, k2, pos, pos_p, rate, rate_new, y0, h, free_part) / tol
                 if ctl[C_GAPTOL] < 1e300:
                     eg = gap_error(U, k2, pos, pos_p, rate, rate_new, y0, h, geo, pair_i, pair_j, prm[P_H_IN],

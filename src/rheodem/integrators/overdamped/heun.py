@@ -54,10 +54,9 @@ from rheodem.forces.pairs import N_STATS
 from rheodem.integrators.overdamped.assembly import (coulomb_switch, finish_step, pair_scratch, prepare_step,
                                                      right_hand_side)
 from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, C_GAP, C_HEUN, C_MAXITER, C_RTOL,
-                                                    C_STRAIN, SEG_C0, SEG_CLOCK, SEG_END_SAMPLE, W_ITERS,
-                                                    W_LAND_MISMATCH, W_LAND_SOLVES, W_LANDINGS, W_REBUILDS, W_RESID,
-                                                    W_SOLVES, W_STEPS, W_VIOL, clip_target_from, on_sample_from,
-                                                    radius_range)
+                                                    C_STRAIN, SEG_C0, SEG_CLOCK, SEG_END_SAMPLE, W_LAND_MISMATCH,
+                                                    W_LAND_SOLVES, W_LANDINGS, W_REBUILDS, W_STEPS, W_VIOL,
+                                                    clip_target_from, count_solve, on_sample_from, radius_range)
 from rheodem.integrators.overdamped.imposed_stress import stress_controlled_solve
 from rheodem.integrators.overdamped.solver import active_pairs, block_preconditioner, pcg
 from rheodem.integrators.samples import sample_row
@@ -186,10 +185,7 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
                                 no_status, False)
                 block_preconditioner(geo, pair_i, pair_j, stokes_diag, inv_blocks)
                 it, res = pcg(U, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter)
-                work[W_SOLVES] += 1
-                work[W_ITERS] += it
-                if res > work[W_RESID]:
-                    work[W_RESID] = res
+                count_solve(work, it, res)
                 for i in range(n):
                     for c in range(3):
                         U_move[i, c] = 0.5 * (U_n[i, c] + U[i, c])
@@ -327,10 +323,7 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
                                 no_status, False)
                 block_preconditioner(geo, pair_i, pair_j, stokes_diag, inv_blocks)
                 it, res = pcg(U, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter)
-                work[W_SOLVES] += 1
-                work[W_ITERS] += it
-                if res > work[W_RESID]:
-                    work[W_RESID] = res
+                count_solve(work, it, res)
                 stress[:, :, :] = 0.0
                 viol, vslide, t_gap = finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly,
                                                   rate, dt, on_sample, stress, stats, xi_new, fric_new, ft_trial)

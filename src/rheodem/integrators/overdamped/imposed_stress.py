@@ -12,7 +12,7 @@ import numba as nb
 import numpy as np
 
 from rheodem.integrators.overdamped.assembly import coulomb_switch, finish_step, prepare_step, right_hand_side
-from rheodem.integrators.overdamped.control import W_ITERS, W_RESID, W_SOLVES, W_VIOL
+from rheodem.integrators.overdamped.control import W_VIOL, count_solve
 from rheodem.integrators.overdamped.solver import active_pairs, block_preconditioner, pcg
 
 
@@ -56,15 +56,9 @@ def stress_controlled_solve(pos, radius, species, coef, prm, stokes_diag, pair_i
                 b[i, c] -= b0[i, c]
         block_preconditioner(geo, pair_i, pair_j, stokes_diag, inv_blocks)
         it, res = pcg(Uh, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter)
-        work[W_SOLVES] += 1
-        work[W_ITERS] += it
-        if res > work[W_RESID]:
-            work[W_RESID] = res
+        count_solve(work, it, res)
         it, res = pcg(U0, b0, geo, act, stokes_diag, inv_blocks, rtol, maxiter)
-        work[W_SOLVES] += 1
-        work[W_ITERS] += it
-        if res > work[W_RESID]:
-            work[W_RESID] = res
+        count_solve(work, it, res)
         # the particle stress is affine in (U, rate): its values at (U_0, 0) and (U_0 + U_h, 1)
         aux_stress[:, :, :] = 0.0
         finish_step(U0, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, 0.0, dt, True, aux_stress,
