@@ -114,6 +114,20 @@ def oscillatory_slopes(rows, cycles, ns=(40, 400)) -> list[dict[str, Any]]:
     return out
 
 
+def slope_vs_n(rows, cycles, ns=(10, 20, 30, 40, 60, 100, 150, 200)) -> list[dict[str, Any]]:
+    """Two-regime slope of |eta*| vs Sr of each OS series after n cycles (where the whole series
+    has a value): does the paper's +-1/5 hold, and at which run lengths."""
+    from rheodem.sweep.figures import slopes_vs_cycles
+
+    out = []
+    for s in slopes_vs_cycles(rows, cycles, ns=list(ns)):
+        out.append({"kind": s.kind, "series": _clean_label(s.label), "n": [int(v) for v in s.n],
+                    "slope": [float(v) for v in s.slope], "err": [float(v) for v in s.err],
+                    "ci_low": [float(v) for v in s.ci_low], "ci_high": [float(v) for v in s.ci_high],
+                    "preferred": list(s.preferred)})
+    return out
+
+
 def _fraction(r: dict[str, Any], names: tuple[str, ...]) -> float:
     tot = sum((r.get(f"budget_values.{c}.value") or 0.0) for c in
               ("stokes", "lubrication", "contact_normal", "contact_tangential", "repulsion", "attraction"))
@@ -262,7 +276,8 @@ def main() -> None:
            "oscillatory_slopes": oscillatory_slopes(rows, cycles) if cycles is not None else [],
            "budgets": budgets(rows), "microstructure": microstructure(rows),
            "median_gap": median_gap_vs_sr(rows), "clusters": clusters(rows),
-           "transients": transients(rows, cycles) if cycles is not None else []}
+           "transients": transients(rows, cycles) if cycles is not None else [],
+           "slope_vs_n": slope_vs_n(rows, cycles) if cycles is not None else []}
 
     print("## Run lengths (OS)\n\n| kind | cases | steady | at cap | other | cycles min / median / max |")
     print("| --- | --- | --- | --- | --- | --- |")
@@ -285,6 +300,12 @@ def main() -> None:
               f"{_pm(r.get('slope', math.nan), r.get('slope_err'))} | [{_f(ci[0])}, {_f(ci[1])}] | "
               f"{_f(r.get('sr_crit'))} [{_f(sc[0])}, {_f(sc[1])}] | "
               f"{_pm(r.get('power_law_slope', math.nan), r.get('power_law_slope_err'))} |")
+    print("\n## OS: two-regime slope against the run length n (slope ± SE, model; only n where the whole "
+          "series has a value)\n")
+    for r in res["slope_vs_n"]:
+        cells = ", ".join(f"n={n}: {_pm(v, e, 2)}{'' if m == 'two_regime' else ' (' + m + ')'}"
+                          for n, v, e, m in zip(r["n"], r["slope"], r["err"], r["preferred"]))
+        print(f"- {r['kind']} {r['series']}: {cells}")
     print("\n## Stress budget: share of the viscosity\n\n| flow | kind | cases | contacts median (max) | "
           "interparticle forces median (max) | lubrication median |\n| --- | --- | --- | --- | --- | --- |")
     for r in res["budgets"]:
