@@ -50,7 +50,7 @@ def test_hamaker_constants_hit_the_target_relative_rates():
 
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason="the paper's configurations (../shared) are not here")
-@pytest.mark.parametrize("name,n_cases", [("quick_os_repulsive", 44), ("quick_os_adhesive", 44),
+@pytest.mark.parametrize("name,n_cases", [("quick_os_repulsive", 44), ("quick_os_adhesive", 22),
                                           ("quick_ss_repulsive", 22), ("quick_ss_adhesive", 22),
                                           ("full_os_repulsive", 88), ("full_os_adhesive", 88)])
 def test_sweeps_expand_and_validate(name, n_cases):

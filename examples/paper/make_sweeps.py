@@ -13,10 +13,10 @@ spans them with c = 1e-3 (so that Sr_crit ~ 1):
   the analysis (the median gap <h> of each run), so the figures use the *measured* values;
   the targets only place the runs.
 
-The quick variant (~2 h on 2 cores): gamma0 in {0.05, 0.1}, the paper's two configurations
+The quick variant (~1.3 h on 2 free cores): gamma0 in {0.05, 0.1}, the paper's two configurations
 (bidisperse radius ratio 1.4 and monodisperse, ../shared/configurations), omega = 0.1, OS
-until steady with a cap of 200 cycles (the 2-hour budget on 2 cores), SS (gamma_dot = 0.01) over the forces of the
-gamma0 = 0.1 series for 6 units of strain. The full variant (a cluster through
+until steady with a cap of 200 cycles (adhesive OS on the bidisperse configuration only),
+SS (gamma_dot = 0.01) over the forces of the gamma0 = 0.1 series for 6 units of strain. The full variant (a cluster through
 ``rheodem sweep --scheduler``): also gamma0 = 0.02 and 0.2, cap 10^4 cycles, SS for 20 units
 of strain.
 """
