@@ -223,7 +223,7 @@ class ReversalTransient(Compute):
         eta_after: the plateau eta_r of the reversed segment (its last half when shorter than
             its transient detection needs).
         eta_jump: eta_r of the first solve after the reversal (the contact stress still on).
-        eta_min, strain_min: the minimum of the transient and where.
+        eta_min, strain_min: the minimum of the transient after that first solve, and where.
         recovery_50, recovery_90: strain since the reversal where eta_r has recovered 50 %
             and 90 % of the way from eta_min to eta_after (None if it does not).
     """
@@ -253,7 +253,9 @@ class ReversalTransient(Compute):
         ba = block_average(tail) if tail.size >= 2 else None
         self._after = (float(ba.mean), float(ba.err)) if ba is not None else (float(eta[-1]), math.nan)
         self._jump = float(eta[0])
-        k = int(np.argmin(eta))
+        # the first solve still carries the contact springs of the forward shear (their stress
+        # over the reversed rate is negative): it is the jump, the transient's minimum comes after
+        k = 1 + int(np.argmin(eta[1:])) if eta.size > 1 else 0
         self._min = (float(eta[k]), float(x[k]))
         rec = {}
         for frac in (0.5, 0.9):
