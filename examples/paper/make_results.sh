@@ -35,7 +35,7 @@ for name in ss_repulsive ss_adhesive os_repulsive os_adhesive; do dirs+=("$here/
 "$rheodem" figure budget "${dirs[@]}" --out "$out/fig3_budget.png"
 "$rheodem" figure gaps "${dirs[@]}" --out "$out/fig4_gaps.png"
 "$rheodem" figure median-gap "${dirs[@]}" --out "$out/fig5_median_gap.png"
-"$rheodem" figure clusters "$here/${variant}_os_adhesive" --out "$out/fig4c_clusters.png"  # hydrocluster snapshots
+"$rheodem" figure clusters "$here/${variant}_os_adhesive" --gap-threshold 0.01 --out "$out/fig4c_clusters.png"  # hydroclusters (h < 0.01 a)
 "$rheodem" figure viscosity-n "${dirs[@]}" --out "$out/fig2n_viscosity_at_n.png"   # Fig. 2 at fixed n and at steady state
 "$rheodem" figure slope-n "${dirs[@]}" --out "$out/fig2s_slope_vs_n.png"          # fitted slope against n
 os_dirs=("$here/${variant}_os_repulsive" "$here/${variant}_os_adhesive")
