@@ -133,6 +133,14 @@ class Simulation:
         self._config_json = canonical_config_json(json.dumps(cfg, default=_json_default))
         self._started = _now()
 
+    def _axes_description(self) -> str | None:
+        """The axis mapping applied to a configuration file, as run.json records it (None
+        without a file)."""
+        if not self.cfg["system"]["configuration"]:
+            return None
+        axes, given = configuration_axes(self.cfg)
+        return describe_axes(axes) + ("" if given else " (not given: the default)")
+
     def _axes_warnings(self) -> list[str]:
         if not self.cfg["system"]["configuration"]:
             return []
@@ -191,9 +199,7 @@ class Simulation:
                 "radii_species": [float(r) for r in s.species_radii],
                 "n_per_species": [int(c) for c in counts],
                 "packing": s.packing.source,
-                "configuration_axes": (describe_axes(configuration_axes(self.cfg)[0])
-                                       + ("" if configuration_axes(self.cfg)[1] else " (not given: the default)"))
-                if self.cfg["system"]["configuration"] else None,
+                "configuration_axes": self._axes_description(),
                 "zero_velocity_height": s.y0,
             },
             "integrator": self.integrator.metadata(),
