@@ -66,7 +66,10 @@ def test_os_run_analysis_numbers(os_run):
     assert d["flow"] == "oscillatory" and d["n_cycles"] == 15 and d["window_cycles"] == 10
     assert abs(d["eta_prime"] - 5.0) < 4 * d["eta_prime_err"]
     assert abs(d["eta_double_prime"] - 1.5) < 4 * d["eta_double_prime_err"]
-    assert d["steady"] is True
+    # no drift over the window, but 15 cycles are fewer than two windows: the slow-drift test
+    # has no earlier window to compare with, so the run is not called steady
+    assert d["window_steady"] is True and d["steady"] is False
+    assert d["slow_drift"]["drift"] is None
     assert d["budget"]["lubrication"] == pytest.approx(0.6, abs=0.02)
     assert d["budget_values"]["stokes"]["value"] == pytest.approx(1.5, rel=1e-4)  # 0.3 x 5.0
     assert d["budget"]["stokes"] == pytest.approx(1.5 / d["eta_prime"], rel=1e-9)

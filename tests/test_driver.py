@@ -153,19 +153,40 @@ def _until_steady_case(n, phi, sr, cap):
 
 def test_until_steady_stops_early_in_the_absorbing_state(tmp_path):
     """Strong repulsion at phi = 0.2 separates every pair beyond the interaction range: then
-    eta' = 1 + 2.5 phi exactly (the Stokes part alone), the drift test passes, the run stops."""
+    eta' = 1 + 2.5 phi exactly (the Stokes part alone) and the run stops "absorbing" after the
+    first cycle with no pair in range at any step, before any drift test could pass."""
     cfg = _until_steady_case(60, 0.2, 1e-4, 60)
     Simulation(cfg, tmp_path / "r", quiet=True).run()
     run = open_run(tmp_path / "r")
-    assert run.status == "finished" and run.stop["reason"] == "steady"
+    assert run.status == "finished" and run.stop["reason"] == "absorbing"
     n = run.stop["cycle"]
-    assert 10 <= n < 60
+    assert 1 <= n < 60
     eta = run.cycles_frame()["eta_prime"].to_numpy()
     assert len(eta) == round(n)
-    assert eta[-1] == pytest.approx(1 + 2.5 * run.volume_fraction, rel=1e-6)
+    assert eta[-1] == pytest.approx(1 + 2.5 * run.volume_fraction, rel=1e-12)
+    assert run.stop["activity"]["max_pairs_in_range"] == 0 and run.stop["activity"]["max_contacts"] == 0
     out = subprocess.run([sys.executable, "-m", "rheodem.cli", "info", str(tmp_path / "r")],
                          capture_output=True, text=True, check=True).stdout
-    assert "steady" in out
+    assert "absorbing state" in out
+
+
+def test_until_steady_needs_two_windows_and_records_the_drift(tmp_path):
+    """Without the absorbing stop the same case stops "steady", but only once the last window
+    agrees with the window ending at about n/2 (so after at least two windows), and run.json
+    records the drift per cycle, its bound and the lower bound on a relaxation time."""
+    cfg = _until_steady_case(60, 0.2, 1e-4, 60)
+    cfg["flow"]["absorbing_stop"] = False
+    Simulation(cfg, tmp_path / "r", quiet=True).run()
+    run = open_run(tmp_path / "r")
+    assert run.status == "finished" and run.stop["reason"] == "steady"
+    assert 20 <= run.stop["cycle"] < 60
+    d = run.stop["drift"]
+    assert d["steady"] and d["window_trend_steady"] and d["unit"] == "cycle"
+    assert d["half_window"][1] <= run.stop["cycle"] / 2 + 5 and d["last_window"][1] == pytest.approx(run.stop["cycle"])
+    assert abs(d["drift"]) <= d["drift_bound"] and d["tau_lower_bound"] >= 0
+    out = subprocess.run([sys.executable, "-m", "rheodem.cli", "info", str(tmp_path / "r")],
+                         capture_output=True, text=True, check=True).stdout
+    assert "steady" in out and "drift" in out
 
 
 def test_until_steady_stops_at_the_cap_and_says_so(tmp_path):

@@ -29,7 +29,7 @@ def test_sweep_files_are_those_make_sweeps_writes(tmp_path, monkeypatch):
     monkeypatch.setattr(ms, "HERE", tmp_path)
     ms.main()
     written = sorted(p.name for p in tmp_path.glob("*.toml"))
-    assert len(written) == 8
+    assert len(written) == 10  # quick and full: 4 each; the relaxation law: 2
     for name in written:
         assert (tmp_path / name).read_text() == (PAPER / name).read_text(), f"{name} differs: rerun make_sweeps.py"
 
@@ -85,3 +85,19 @@ def test_claims_script_on_a_results_table(tmp_path):
     assert ss and abs(ss[0]["slope"]) < 1e-9                                         # the synthetic SS is flat
     bud = {(r["flow"], r["kind"]): r for r in res["budgets"]}
     assert bud[("steady", "repulsive")]["contact_median"] == pytest.approx(1.0 / 6.0, rel=1e-9)   # 1 of 6.0
+
+
+def test_law_sweeps_cover_the_design():
+    """The relaxation-law sweeps: gamma0 0.02-0.2 x Sr_repl 1e-4-1e-1 (half decades) x three
+    random packings, and the paper's file as a separate series, each to the absorbing state or
+    2000 cycles; Sr varies slowest (cheap, fast-relaxing points first)."""
+    doc = tomllib.loads((PAPER / "law_os_repulsive.toml").read_text())
+    grid = doc["grid"]
+    assert list(grid) == ["repulsion.sr", "flow.strain_amplitude", "system.seed"]
+    assert grid["flow.strain_amplitude"] == [0.02, 0.05, 0.1, 0.2] and grid["system.seed"] == [1, 2, 3]
+    sr = grid["repulsion.sr"]
+    assert sr[0] == pytest.approx(1e-4) and sr[-1] == pytest.approx(0.1) and len(sr) == 7
+    base = tomllib.loads((PAPER / doc["base"]).read_text())
+    assert base["flow"]["cycles"] >= 2000 and base["flow"]["absorbing_stop"] is True
+    paper = tomllib.loads((PAPER / "law_os_repulsive_paper.toml").read_text())
+    assert paper["grid"]["repulsion.sr"] == sr and "system.seed" not in paper["grid"]

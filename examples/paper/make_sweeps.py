@@ -107,6 +107,37 @@ base = "case_ss.toml"
 "repulsion.force" = {lst(a_ss)}
 ''')
         print(f"{variant}: {n_os} OS cases per force kind, {len(configs) * len(SR)} SS cases per force kind")
+    write_law(header)
+
+
+#: The relaxation-law study: gamma0 x Sr_repl 1e-4 .. 1e-1 (half decades) x packing.
+LAW_GAMMAS = [0.02, 0.05, 0.1, 0.2]
+LAW_SR = SR[:7]
+LAW_SEEDS = [1, 2, 3]
+
+
+def write_law(header: str) -> None:
+    """law_os_repulsive.toml (three random packings per point, system.seed 1-3 of the
+    project's packing protocol) and law_os_repulsive_paper.toml (the paper's bidisperse
+    file, a fourth, separate series). Sr_repl varies slowest, so a sweep interrupted part-way
+    (or run with few workers) has finished the cheap, fast-relaxing low-Sr points first."""
+    n = len(LAW_GAMMAS) * len(LAW_SR)
+    write("law_os_repulsive.toml", header + f'''description = "law: OS, repulsive, Sr_repl 1e-4 .. 1e-1 (half decades) x gamma0 x 3 random packings, to the absorbing state or 2000 cycles"
+base = "case_law.toml"
+
+[grid]
+"repulsion.sr" = {lst(LAW_SR)}
+"flow.strain_amplitude" = {lst(LAW_GAMMAS)}
+"system.seed" = {lst(LAW_SEEDS)}
+''')
+    write("law_os_repulsive_paper.toml", header + f'''description = "law: OS, repulsive, Sr_repl 1e-4 .. 1e-1 (half decades) x gamma0 on the paper's bidisperse file, to the absorbing state or 2000 cycles"
+base = "case_law_paper.toml"
+
+[grid]
+"repulsion.sr" = {lst(LAW_SR)}
+"flow.strain_amplitude" = {lst(LAW_GAMMAS)}
+''')
+    print(f"law: {n * len(LAW_SEEDS)} cases on random packings, {n} on the paper's file")
 
 
 if __name__ == "__main__":

@@ -117,6 +117,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
                             lo_open=True),
         "max_strain": Field("float", None, "steady with until_steady: largest strain to run", 0.0, None,
                             lo_open=True),
+        "absorbing_stop": Field("bool", True, "oscillatory (overdamped): stop when a whole cycle had no pair inside "
+                                              "any interaction range and no contact at any step and affine motion "
+                                              "brings none into range (then every later cycle is the same: "
+                                              "stop.reason \"absorbing\")"),
     },
     "lubrication": {
         "inner_cutoff": Field("float", 0.001, "inner gap cutoff h_in [a_min]", 0.0, 0.1, lo_open=True),
@@ -199,6 +203,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "window": Field("int", 10, "trailing cycles (oscillatory) or units of strain (steady) of the plateau "
                                    "and its drift test (rheodem analyze, until_steady; below 5 the test means "
                                    "little)", 5, 1_000_000),
+        "activity_threshold": Field("float", 0.01, "stroboscopic displacement [a_min] above which a particle counts "
+                                                   "as active (activity.csv, oscillatory runs)", 0.0, 10.0,
+                                    lo_open=True),
     },
     "groups": {
         "sr_prefactor": Field("float", 1.0e-3, "c in b = 6 pi mu a^2 c of the relative shear rates",

@@ -23,7 +23,7 @@ from rheodem.analysis.rheology import OscillatoryShearRheology, SteadyShearRheol
 from rheodem.analysis.rundir import Snapshot  # noqa: E402
 
 __all__ = ["plot_stress_signal", "plot_viscoelastic", "plot_lissajous", "plot_budget",
-           "plot_gap_histogram", "plot_clusters_3d", "draw_clusters_3d"]
+           "plot_gap_histogram", "plot_clusters_3d", "draw_clusters_3d", "plot_activity"]
 
 _LABELS = {"stokes": "Stokes", "lubrication": "lubrication", "contact_normal": "contact (normal)",
            "contact_tangential": "contact (tangential)", "repulsion": "repulsion", "attraction": "attraction"}
@@ -70,6 +70,46 @@ def plot_viscoelastic(rheology: OscillatoryShearRheology) -> Figure:
     ax.set_ylabel("relative viscosity")
     ax.legend(fontsize=8)
     ax.set_title("viscoelastic response per cycle" + ("" if rheology.steady else " (plateau drifts!)"))
+    return fig
+
+
+def plot_activity(activity: dict[str, np.ndarray], threshold: float, eta_prime: np.ndarray | None = None,
+                  eta_inf: float | None = None) -> Figure:
+    """Stroboscopic activity per cycle (``activity.csv``, :mod:`rheodem.analysis.activity`):
+    active and interacting fractions, pairs inside h_out at each cycle start, the
+    stroboscopic MSD, and (given) eta' - eta_inf, all against the cycle number."""
+    from rheodem.analysis.activity import NOT_RECORDED
+
+    n = activity["cycle"]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
+    tiny = 1e-6
+    a1.plot(n, np.maximum(activity["active_fraction"], tiny), "o-", ms=2, lw=0.8,
+            label=f"active fraction (|dr| > {threshold:g} a)")
+    inter = activity["interacting_fraction"]
+    if not np.all(inter == NOT_RECORDED):
+        a1.plot(n, np.maximum(inter, tiny), "s-", ms=2, lw=0.8, label="interacting fraction (in range at a step)")
+    if eta_prime is not None and eta_inf is not None and eta_prime.size:
+        ex = eta_prime[: n.size] - eta_inf
+        a1.plot(np.arange(1, ex.size + 1), np.maximum(ex / ex[0], tiny), "-", lw=1.2, color="k",
+                label=r"$(\eta' - \eta_\infty) / (\eta'_1 - \eta_\infty)$")
+    a1.set_xscale("log")
+    a1.set_yscale("log")
+    a1.set_ylim(tiny / 2, 2.0)
+    a1.set_xlabel("cycle n")
+    a1.set_ylabel("fraction")
+    a1.legend(fontsize=7)
+    a2.plot(n, np.maximum(activity["pairs_h_out_start"], 0.5), "o-", ms=2, lw=0.8, color="C2",
+            label="pairs inside $h_{out}$ at the cycle start")
+    a2.plot(n, np.maximum(activity["msd"], 1e-30), "^-", ms=2, lw=0.8, color="C3",
+            label=r"stroboscopic MSD [$a^2$]")
+    quiet = np.nonzero(activity["absorbing"] > 0)[0]
+    if quiet.size:
+        a2.axvline(n[quiet[0]], color="k", ls=":", lw=1, label=f"first quiet cycle ({n[quiet[0]]:.0f})")
+    a2.set_xscale("log")
+    a2.set_yscale("log")
+    a2.set_xlabel("cycle n")
+    a2.legend(fontsize=7)
+    fig.suptitle("stroboscopic activity (random organisation)")
     return fig
 
 

@@ -2,7 +2,8 @@
 
 :func:`write_report` analyses a run directory (:func:`rheodem.analysis.summary.analyze_run`)
 and writes into the output directory: ``report.html``, ``summary.json`` and one PNG per
-figure (stress signal, eta'/eta'' vs gamma_tot and Lissajous curves in OS, stress
+figure (stress signal, eta'/eta'' vs gamma_tot, Lissajous curves and the stroboscopic
+activity in OS, stress
 budget, gap histogram with <h>, 3-D hydrocluster snapshot).
 """
 
@@ -22,6 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from rheodem import plots  # noqa: E402
+from rheodem.analysis.activity import read_activity  # noqa: E402
 from rheodem.analysis.rheology import OscillatoryShearRheology  # noqa: E402
 from rheodem.analysis.summary import RunAnalysis, analyze_run  # noqa: E402
 
@@ -37,6 +39,11 @@ def figures(res: RunAnalysis) -> dict[str, Any]:
     if isinstance(rh, OscillatoryShearRheology):
         figs["viscoelastic"] = plots.plot_viscoelastic(rh)
         figs["lissajous"] = plots.plot_lissajous(rh)
+        act = read_activity(res.run.path)
+        if act is not None and act["cycle"].size:
+            cfg = res.run.meta.get("config") or {}
+            figs["activity"] = plots.plot_activity(act, (cfg.get("analysis") or {}).get("activity_threshold", 0.01),
+                                                   rh.eta_prime, 1.0 + 2.5 * float(res.run.volume_fraction))
     if rh is not None:
         figs["budget"] = plots.plot_budget(rh)
     if res.gaps is not None:

@@ -62,6 +62,7 @@ from rheodem.integrators import integrator_class
 from rheodem.integrity import OutputDamageError, repair_outputs
 from rheodem.observers.progress import ProgressPrinter, ProgressReport, ProgressTimer
 from rheodem.observers.steady import SteadyStateMonitor
+from rheodem.observers.strobe import StroboscopicRecorder
 from rheodem.observers.stress_log import TENSOR_COLUMNS, StressLog
 from rheodem.observers.trajectory import TrajectoryWriter
 from rheodem.runlock import RunLock
@@ -130,6 +131,8 @@ class Simulation:
         self.state: State | None = None
         self.monitor = self._new_monitor()
         self.stop_reason: str | None = None
+        self._strobe: StroboscopicRecorder | None = None
+        self._absorbing_row: dict[str, float] | None = None
         self._config_json = canonical_config_json(json.dumps(cfg, default=_json_default))
         self._started = _now()
 
@@ -153,7 +156,19 @@ class Simulation:
     def _new_monitor(self) -> SteadyStateMonitor:
         f = self.cfg["flow"]
         return SteadyStateMonitor(self.schedule, f["strain_amplitude"], f["angular_frequency"],
-                                  self.cfg["analysis"]["window"])
+                                  self.cfg["analysis"]["window"], floor=1.0 + 2.5 * self.system.phi)
+
+    @property
+    def strobing(self) -> bool:
+        """An oscillatory run keeps the stroboscopic record (strobe.gsd, activity.csv)."""
+        return self.schedule.oscillatory and not self.schedule.segmented
+
+    def _new_strobe(self) -> StroboscopicRecorder | None:
+        if not self.strobing:
+            return None
+        return StroboscopicRecorder(self.run_dir, self.system, self.cfg["flow"]["strain_amplitude"],
+                                    self.cfg["analysis"]["activity_threshold"],
+                                    self.cfg["lubrication"]["outer_cutoff"])
 
     # ------------------------------------------------------------------ metadata
     @property
@@ -216,7 +231,10 @@ class Simulation:
         }
 
     def _stop_record(self, status: str | None = None) -> dict[str, Any] | None:
-        """Why the run stopped: ``reason`` ``"steady"``, ``"cap"`` or ``"end"`` (finished);
+        """Why the run stopped: ``reason`` ``"steady"``, ``"absorbing"``, ``"cap"`` or ``"end"``
+        (finished; a steady stop with the slow-drift verdict in ``drift``: drift per cycle or
+        unit strain, its error, bound and the lower bound on the relaxation time it implies;
+        an absorbing stop with the cycle's activity row in ``activity``);
         ``"signal"`` (with ``signal``), ``"request"`` (with ``request``, the stop callback's
         text) or ``"stop_at_step"`` (interrupted / stopped); then ``step``, ``t``, the cycle
         or strain reached, ``until_steady`` and ``window``."""
@@ -234,6 +252,10 @@ class Simulation:
         rec.update({"step": int(self.state.step), "t": float(self.state.time),
                     key: sch.progress_of(self.state),
                     "until_steady": self.until_steady, "window": self.cfg["analysis"]["window"]})
+        if rec.get("reason") == "steady" and self.monitor.verdict is not None:
+            rec["drift"] = self.monitor.verdict
+        if rec.get("reason") == "absorbing":
+            rec["activity"] = self._absorbing_row
         return rec
 
     def _resumable(self, status: str) -> bool:
@@ -275,8 +297,13 @@ class Simulation:
         arrays.update({f"integrator.{k}": v for k, v in self.integrator.checkpoint().items()})
         arrays.update({f"monitor.{k}": v for k, v in self.monitor.checkpoint().items()})
         rows, frames = self._log.rows, self._traj.frames
-        store.save(arrays, {"step": st.step, "time": st.time, "rows": rows, "frames": frames,
-                            "stop_reason": self.stop_reason, "header": self._header})
+        meta = {"step": st.step, "time": st.time, "rows": rows, "frames": frames,
+                "stop_reason": self.stop_reason, "header": self._header}
+        if self._strobe is not None:
+            arrays.update({f"strobe.{k}": v for k, v in self._strobe.checkpoint().items()})
+            meta.update(strobe_rows=self._strobe.rows, strobe_frames=self._strobe.frames,
+                        absorbing_row=self._absorbing_row)
+        store.save(arrays, meta)
         self._last_checkpoint = {"step": int(st.step), "t": float(st.time), "rows": rows, "frames": frames,
                                  "written": _now()}
 
@@ -312,6 +339,9 @@ class Simulation:
         self.state = State.from_arrays(part("state."))
         self.integrator.restore(part("integrator."))
         self.monitor.restore(part("monitor."))
+        if self._strobe is not None:
+            self._strobe.restore(part("strobe."))
+            self._absorbing_row = ck.meta.get("absorbing_row")
         self.stop_reason = ck.meta.get("stop_reason")
         self._last_checkpoint = {"step": int(self.state.step), "t": float(self.state.time),
                                  "rows": ck.meta.get("rows"), "frames": ck.meta.get("frames"),
@@ -383,6 +413,8 @@ class Simulation:
             self._warn(f"{self.run_dir}: took over the stale lock of {self._lock_takeover}")
         store = CheckpointStore(self.run_dir, config_json=self._config_json)
         self._log = log = StressLog(self.run_dir, extra_columns=("segment",) if self.schedule.segmented else ())
+        self._strobe = strobe = self._new_strobe()
+        self._absorbing_row = None
         callbacks: list[Callable[[ProgressReport], None]] = [] if self.quiet else [ProgressPrinter()]
         if progress is not None:
             callbacks.append(progress)
@@ -406,6 +438,8 @@ class Simulation:
             if resume:
                 log.open(resume=True, rows=rows_kept)
                 traj.open(resume=True)
+                if strobe is not None:
+                    strobe.open(resume=True)  # without a record in the checkpoint: it starts at the next cycle
             else:
                 self.initial_state()
                 log.open()
@@ -414,6 +448,9 @@ class Simulation:
                 log.append(rows, **self._segment_column(rows))
                 self._monitor_add(rows)
                 self._frame(traj)
+                if strobe is not None:
+                    strobe.open()
+                    strobe.start(self.state, self.flow.strain(0.0))
                 self._save_checkpoint(store)
             self._write_json(self.metadata("running"))
             for w in self.warnings:
@@ -421,26 +458,32 @@ class Simulation:
             status = self._loop(log, traj, store, callbacks, stop, stop_at_step)
             self._check_lock()
             traj.close()
+            if strobe is not None:
+                strobe.close()
             self._save_checkpoint(store)
             self.status = status
             self._write_json(self.metadata(status, finished=_now() if status == "finished" else None))
         except RunLockLost:
             self._close_quietly(traj)  # nothing more is written: the directory is another process's now
+            self._close_quietly(strobe)
             raise
         except OutputError as exc:
             self._close_quietly(traj)
+            self._close_quietly(strobe)
             self._failure_resumable = True
             self.status = "failed"
             self._write_json_quietly(self.metadata("failed", error=str(exc)))
             raise
         except KeyboardInterrupt:  # SIGINT without StopSignals (library use): resume from the last checkpoint
             self._close_quietly(traj)
+            self._close_quietly(strobe)
             self._interruption = {"reason": "signal", "signal": "SIGINT"}
             self.status = "interrupted"
             self._write_json_quietly(self.metadata("interrupted"))
             raise
         except BaseException as exc:
             self._close_quietly(traj)
+            self._close_quietly(strobe)
             self.status = "failed"
             self._write_json_quietly(self.metadata("failed", error=f"{type(exc).__name__}: {exc}"))
             if not isinstance(exc, SimulationError):
@@ -496,6 +539,8 @@ class Simulation:
                                      tensor_columns=TENSOR_COLUMNS)
         except OutputDamageError as exc:
             raise SimulationError(f"--resume: {exc}") from None
+        if self._strobe is not None:
+            reports.update(self._repair_strobe(st, ck.meta))
         notes = list(ck.warnings)
         for rep in reports.values():
             for note in rep.notes:
@@ -522,7 +567,9 @@ class Simulation:
                               "(the other process owns the directory now; the run continues from its last checkpoint)")
 
     @staticmethod
-    def _close_quietly(traj: TrajectoryWriter) -> None:
+    def _close_quietly(traj: TrajectoryWriter | StroboscopicRecorder | None) -> None:
+        if traj is None:
+            return
         try:
             traj.close()
         except Exception:  # noqa: BLE001 -- on an error path: the file is repaired on resume
@@ -537,7 +584,7 @@ class Simulation:
         last_ckpt = time.perf_counter()
         interval = self.cfg["output"]["checkpoint_interval"]
         while True:
-            if self.stop_reason in ("steady", "cap", "end") or sch.finished(st):
+            if self.stop_reason in ("steady", "absorbing", "cap", "end") or sch.finished(st):
                 if self.stop_reason is None:
                     self.stop_reason = "cap" if self.until_steady else "end"
                 self._final_frame(traj)
@@ -546,7 +593,8 @@ class Simulation:
             if stop_at_step is not None and st.step >= stop_at_step:
                 self._interruption = {"reason": "stop_at_step"}
                 return "stopped"
-            t_stop = sch.next_stop(st, self.until_steady)  # a time, or a strain on a strain-clocked segment
+            # a time, or a strain on a strain-clocked segment; OS stops at every cycle start (the strobe)
+            t_stop = sch.next_stop(st, self.until_steady or self.strobing)
             steps = budget if stop_at_step is None else min(budget, stop_at_step - st.step)
             t0 = time.perf_counter()
             rows = integ.advance(st, t_stop, steps)
@@ -567,7 +615,9 @@ class Simulation:
             self._monitor_add(rows)
             if sch.frame_due(st) or new_segment:
                 self._frame(traj)
-            if self.until_steady and sch.unit_due(st) and self.monitor.is_steady():
+            if self._strobe is not None and sch.unit_due(st):
+                self._cycle_end(st)
+            if self.until_steady and sch.unit_due(st) and self.stop_reason is None and self.monitor.is_steady():
                 self.stop_reason = "steady"
             now = time.perf_counter()
             if now - last_ckpt >= interval:
@@ -586,6 +636,37 @@ class Simulation:
                 budget = int(min(max(budget * min(4.0, CHUNK_SECONDS / wall), 1), 1_000_000))
             else:
                 budget = min(budget * 4, 1_000_000)
+
+    def _cycle_end(self, st: State) -> None:
+        """At a cycle start: the strobe frame and the activity row of the cycle just ended,
+        the integrator's interaction record reset, and the absorbing stop."""
+        rec = self.integrator.interactions()
+        cycle = round(self.schedule.progress_of(st))
+        if cycle < 1:
+            return
+        row = self._strobe.cycle_end(st, self.flow.strain(st.time), cycle, rec.summary() if rec is not None else None)
+        if rec is not None:
+            rec.reset(st.pair_i, st.pair_j)
+        if row is not None and row["absorbing"] and self.cfg["flow"]["absorbing_stop"] and self.stop_reason is None:
+            self.stop_reason = "absorbing"
+            self._absorbing_row = row
+
+    def _repair_strobe(self, st: State, meta: dict[str, Any]) -> dict[str, Any]:
+        """Cut activity.csv and strobe.gsd back to the checkpoint (before any work)."""
+        from rheodem.analysis.activity import ACTIVITY_COLUMNS
+        from rheodem.integrity import repair_csv, repair_trajectory
+
+        d = self.run_dir
+        out = {}
+        if (d / "activity.csv").exists() or meta.get("strobe_rows") is not None:
+            try:
+                out["activity.csv"] = repair_csv(d / "activity.csv", st.time, step_ckpt=st.step,
+                                                 columns=ACTIVITY_COLUMNS, expected_rows=meta.get("strobe_rows"))
+                out["strobe.gsd"] = repair_trajectory(d / "strobe.gsd", st.time, step_ckpt=st.step,
+                                                      expected_frames=meta.get("strobe_frames"))
+            except OutputDamageError as exc:
+                raise SimulationError(f"--resume: {exc}") from None
+        return out
 
     def _report(self, callbacks, timer: ProgressTimer, finished: bool = False) -> None:
         st = self.state

@@ -22,8 +22,10 @@ from typing import Any
 
 import numpy as np
 
+from rheodem.analysis.activity import read_activity
 from rheodem.analysis.base import Compute, computed_property
 from rheodem.analysis.clusters import Hydroclusters
+from rheodem.analysis.drift import SlowDrift, slow_drift
 from rheodem.analysis.microstructure import (
     ContactStatistics, Fabric, GapDistribution, MeanSquareDisplacement, adhesive_force_scale,
     pairs_of, relative_shear_rate,
@@ -120,8 +122,13 @@ class RunAnalysis(Compute):
         self._rheology = rh
         if not run.segmented:
             self._segments = self._reversal = None
+        self._drift = self._slow_drift(run, rh)
         if rh is not None and not rh.steady:
             self._warnings.append("the plateau drifts significantly (not steady)")
+        elif self._drift is not None and not self._drift.steady and math.isfinite(self._drift.drift):
+            self._warnings.append("the last window differs from the window ending at half the run: a drift slower "
+                                  "than the window (not steady)")
+        self._activity = read_activity(run.path) if run.oscillatory else None
         self._frames_used: list[int] = []
         self._gaps = self._fabric = self._contacts = self._msd = None
         self._clusters = None
@@ -135,6 +142,19 @@ class RunAnalysis(Compute):
             self._warnings.append("no trajectory frames: no microstructure")
         self._mark_computed()
         return self
+
+    def _slow_drift(self, run: RunDir, rh) -> SlowDrift | None:
+        """The slow-drift test (:mod:`rheodem.analysis.drift`) of eta' per cycle (OS) or of
+        eta_r against strain (SS); None for protocols."""
+        if rh is None or run.segmented:
+            return None
+        floor = 1.0 + 2.5 * float(run.volume_fraction)
+        w = self.window or 10
+        if isinstance(rh, OscillatoryShearRheology):
+            if rh.n_cycles == 0:
+                return None
+            return slow_drift(rh.eta_prime, np.arange(1, rh.n_cycles + 1, dtype=np.float64), w, floor, level=0.975)
+        return slow_drift(rh.eta_series, rh.strain, float(w), floor)
 
     def _analyse_frames(self, run: RunDir, t0: float) -> None:
         times = run.frame_times()
@@ -358,7 +378,12 @@ class RunAnalysis(Compute):
                 first = self._segments.results[0] if self._segments.results else None
                 d["rate"] = _f(first.rate) if first is not None else None
                 d["rate_err"] = _f(first.rate_err) if first is not None else None
-        d["steady"] = bool(rh.steady) if rh is not None else None
+        drift = self._drift
+        d["steady"] = bool(rh.steady and (drift is None or drift.steady)) if rh is not None else None
+        d["window_steady"] = bool(rh.steady) if rh is not None else None
+        d["slow_drift"] = drift.as_dict() if drift is not None else None
+        d["stop"] = run.meta.get("stop")
+        d["activity"] = self._activity_summary()
         budget = rh.budget if rh is not None else {}
         d["budget"] = {c: _f(s.share) for c, s in budget.items()}
         d["budget_values"] = {c: {"value": _f(s.value), "err": _f(s.err)} for c, s in budget.items()}
@@ -400,6 +425,17 @@ class RunAnalysis(Compute):
             d["diffusivity"] = _f(self._msd.diffusivity)
         d["warnings"] = list(self._warnings) + list(run.meta.get("warnings", []))
         return d
+
+    def _activity_summary(self) -> dict[str, Any] | None:
+        """The stroboscopic activity of an OS run (activity.csv): its last cycle, and the first
+        cycle with no interaction at any step (None when never)."""
+        a = self._activity
+        if a is None or a["cycle"].size == 0:
+            return None
+        quiet = np.nonzero(a["absorbing"] > 0)[0]
+        last = {k: _f(v[-1]) for k, v in a.items()}
+        return {"last": last, "first_quiet_cycle": int(a["cycle"][quiet[0]]) if quiet.size else None,
+                "cycles": int(a["cycle"].size)}
 
     def _overlap_from_log(self) -> float | None:
         """Mean overlap from the stress log (contact-weighted over the window), as a fallback."""
@@ -463,8 +499,41 @@ class RunAnalysis(Compute):
             r50, r90 = rev["recovery_strain_50"], rev["recovery_strain_90"]
             lines.append("  recovered 50 % / 90 % of the way back at strain "
                          f"{'n/a' if r50 is None else f'{r50:.3g}'} / {'n/a' if r90 is None else f'{r90:.3g}'}")
+        stop = d.get("stop")
+        absorbed = bool(stop and stop.get("reason") == "absorbing")
         if d["steady"] is not None:
-            lines.append(f"steady: {'yes' if d['steady'] else 'NO (significant drift)'}")
+            sd = d.get("slow_drift")
+            if absorbed:
+                verdict = ("absorbing state (the last cycle is exact; the window above still holds the approach "
+                           "to it)")
+            elif d["steady"]:
+                verdict = "yes"
+            elif not d["window_steady"]:
+                verdict = "NO (significant drift over the window)"
+            elif sd is not None and sd["drift"] is None:
+                verdict = "NO (shorter than twice the window: no earlier window to compare with)"
+            else:
+                verdict = "NO (drift slower than the window: the last window differs from the one at n/2)"
+            lines.append(f"steady: {verdict}")
+            if sd is not None and sd["drift"] is not None and not absorbed:
+                unit = "cycle" if d["flow"] == "oscillatory" else "unit strain"
+                tau = sd["tau_lower_bound"]
+                lines.append(f"  drift {sd['drift']:+.3g} ± {sd['drift_err']:.2g} per {unit} (last window against "
+                             f"{sd['half_window'][0]:g}..{sd['half_window'][1]:g}); |drift| < {sd['drift_bound']:.3g}: "
+                             f"relaxation to 1 + 2.5 phi, if any, takes > "
+                             f"{'inf' if tau is None else f'{tau:.3g}'} {unit}s")
+        if absorbed:
+            lines.append(f"stopped absorbing after cycle {stop.get('cycle', 0):.0f}: no pair in range and no contact at "
+                         "any step of the last cycle (eta' = 1 + 2.5 phi exactly)")
+        act = d.get("activity")
+        if act is not None:
+            la = act["last"]
+            lines.append(f"stroboscopic activity (cycle {la['cycle']:.0f}): active fraction {la['active_fraction']:.3g} "
+                         f"(|dr| > threshold), interacting {la['interacting_fraction']:.3g} of N, "
+                         f"{la['interacting_pairs']:.0f} distinct pairs, {la['pairs_h_out_start']:.0f} inside h_out at "
+                         f"its start, MSD {la['msd']:.3g} a^2")
+            if act["first_quiet_cycle"] is not None:
+                lines.append(f"  first cycle with no interaction at any step: {act['first_quiet_cycle']}")
         what = "eta'" if d["flow"] == "oscillatory" else "eta_r"
         lines.append(f"stress budget (share of {what}):")
         for c, sh in d["budget"].items():

@@ -227,7 +227,7 @@ def _stretched_fit(n: np.ndarray, y: np.ndarray, eta_inf0: float, n_half0: float
                                 b, b * float(errs[3]), ok, float(math.sqrt(np.mean(res**2))))
 
 
-def relaxation(eta, n=None, *, window: int = 10, eta_inf: str = "auto", min_amplitude: float = 4.0,
+def relaxation(eta, n=None, *, window: int = 10, eta_inf: str | float = "auto", min_amplitude: float = 4.0,
                bins_per_decade: int = 20, fit: bool = True, name: str = "eta") -> Relaxation:
     """Long-time limit, half-relaxation cycle and stretched-exponential fit of eta*(n).
 
@@ -236,7 +236,9 @@ def relaxation(eta, n=None, *, window: int = 10, eta_inf: str = "auto", min_ampl
         n: ``(N,)`` increasing cycle numbers (1-based); default ``1..N``.
         window: cycles of the trailing plateau window (10, the paper's "last ten cycles").
         eta_inf: ``"plateau"``, ``"fit"`` or ``"auto"`` (plateau when it is reached, else
-            the fit's limit when the fit converged, else the plateau).
+            the fit's limit when the fit converged, else the plateau), or a number: the
+            known exact limit (the repulsive absorbing state's 1 + 2.5 phi; ``source``
+            ``"exact"``, error 0).
         min_amplitude: ``amplitude_z`` needed for ``has_transient`` (4).
         bins_per_decade: log-n bins used for ``n_half`` (20).
         fit: do the stretched-exponential fit.
@@ -245,8 +247,11 @@ def relaxation(eta, n=None, *, window: int = 10, eta_inf: str = "auto", min_ampl
     Raises:
         ValueError: fewer than ``max(window, 3)`` cycles, non-finite values, bad ``n``.
     """
-    if eta_inf not in ("auto", "plateau", "fit"):
-        raise ValueError(f"eta_inf must be 'auto', 'plateau' or 'fit', got {eta_inf!r}")
+    exact = not isinstance(eta_inf, str)
+    if exact and not math.isfinite(float(eta_inf)):
+        raise ValueError(f"eta_inf: a known limit must be finite, got {eta_inf!r}")
+    if not exact and eta_inf not in ("auto", "plateau", "fit"):
+        raise ValueError(f"eta_inf must be 'auto', 'plateau', 'fit' or a number, got {eta_inf!r}")
     if int(window) < 2:
         raise ValueError(f"window must be >= 2 cycles, got {window}")
     y, nn = _check_series(eta, n, name, max(int(window), 3))
@@ -254,6 +259,8 @@ def relaxation(eta, n=None, *, window: int = 10, eta_inf: str = "auto", min_ampl
     half = y[y.size // 2:]
     noise = float(np.sqrt(0.5 * np.mean(np.diff(half) ** 2))) if half.size >= 2 else 0.0
     inf_val, inf_err, source = pl.mean, pl.err if math.isfinite(pl.err) else 0.0, "plateau"
+    if exact:
+        inf_val, inf_err, source = float(eta_inf), 0.0, "exact"
     step = 1.0 / bins_per_decade
 
     def amplitude(v: float, e: float) -> float:
@@ -277,7 +284,7 @@ def relaxation(eta, n=None, *, window: int = 10, eta_inf: str = "auto", min_ampl
     sfit = None
     if fit and z >= min_amplitude and y.size >= 6:
         sfit = _stretched_fit(nn, y, inf_val, crossing(inf_val))
-    use_fit = eta_inf == "fit" or (eta_inf == "auto" and not pl.steady)
+    use_fit = not exact and (eta_inf == "fit" or (eta_inf == "auto" and not pl.steady))
     if use_fit and sfit is not None and sfit.converged:
         inf_val, inf_err, source = sfit.eta_inf, sfit.eta_inf_err, "fit"
         z = amplitude(inf_val, inf_err)
@@ -321,7 +328,8 @@ class TransientCollapse(Compute):
         fit_beta: fit beta (True) or fix it at 0. With a single distinct gamma0 beta is
             fixed at 0 whatever this says (noted in :attr:`notes`).
         window: plateau window of each series [cycles] (10).
-        eta_inf: how each eta_inf is taken (see :func:`relaxation`).
+        eta_inf: how each eta_inf is taken (see :func:`relaxation`), or the known limits: one number or
+            one per series (the repulsive absorbing state: 1 + 2.5 phi).
         alpha_range, beta_range: search ranges of the exponents ((-2, 2) each).
         grid_step: spacing of the global search grid (0.05), refined by Nelder-Mead.
         bins_per_decade: log-n bins (and resampling grid) per decade of n (20).
@@ -366,8 +374,8 @@ class TransientCollapse(Compute):
             raise ValueError(f"tolerance must be >= 0, got {tolerance}")
         if not 0.0 < level < 1.0:
             raise ValueError(f"level must be in (0, 1), got {level}")
-        if eta_inf not in ("auto", "plateau", "fit"):
-            raise ValueError(f"eta_inf must be 'auto', 'plateau' or 'fit', got {eta_inf!r}")
+        if isinstance(eta_inf, str) and eta_inf not in ("auto", "plateau", "fit"):
+            raise ValueError(f"eta_inf must be 'auto', 'plateau', 'fit' or known limits, got {eta_inf!r}")
         if int(window) < 2:
             raise ValueError(f"window must be >= 2 cycles, got {window}")
         norm = {True: "first", False: "none"}.get(normalise, normalise) if isinstance(normalise, bool) else normalise
@@ -436,7 +444,8 @@ class TransientCollapse(Compute):
         rel, ys, ns = [], [], []
         for i, s in enumerate(series):
             y, nn = _check_series(s, None if n is None else n[i], f"series[{i}]", max(self.window, 3), f"n[{i}]")
-            rel.append(relaxation(y, nn, window=self.window, eta_inf=self.eta_inf, min_amplitude=self.min_amplitude,
+            known = self.eta_inf if isinstance(self.eta_inf, str) else float(np.broadcast_to(self.eta_inf, (m,))[i])
+            rel.append(relaxation(y, nn, window=self.window, eta_inf=known, min_amplitude=self.min_amplitude,
                                   bins_per_decade=self.bins_per_decade, name=f"series[{i}]"))
             ys.append(y)
             ns.append(nn)

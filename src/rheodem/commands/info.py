@@ -158,7 +158,7 @@ def main(args: argparse.Namespace) -> int:
     stop = d.get("stop")
     if stop:
         if "cycle" in stop:
-            where = f"cycle {stop['cycle']:.0f}" if stop["reason"] in ("steady", "cap", "end") else \
+            where = f"cycle {stop['cycle']:.0f}" if stop["reason"] in ("steady", "absorbing", "cap", "end") else \
                 f"cycle {stop['cycle']:.3f}"
         elif "segment" in stop:
             where = f"segment {stop['segment']:.3f}"
@@ -167,13 +167,23 @@ def main(args: argparse.Namespace) -> int:
         if "step" in stop:
             where += f" (step {stop['step']}, t = {stop['t']:.6g})"
         why = {"steady": "steady state reached (drift test over the last "
-                         f"{stop.get('window')} {'cycles' if 'cycle' in stop else 'units of strain'})",
+                         f"{stop.get('window')} {'cycles' if 'cycle' in stop else 'units of strain'}, and against the "
+                         "window ending at about half the run)",
+               "absorbing": "absorbing state: no pair in range and no contact at any step of the last cycle "
+                            "(every later cycle is the same; eta' = 1 + 2.5 phi exactly)",
                "cap": "reached the cap without a steady state", "end": "reached the end",
                "signal": f"interrupted by {stop.get('signal')}; continue with --resume",
                "request": f"stop requested ({stop.get('request')}); continue with --resume",
                "stop_at_step": "stopped at the requested step; continue with --resume"}.get(stop["reason"],
                                                                                            stop["reason"])
         print(f"stopped    at {where}: {why}")
+        dr = stop.get("drift")
+        if stop["reason"] == "steady" and dr and dr.get("drift") is not None:
+            unit = dr.get("unit", "cycle")
+            tau = dr.get("tau_lower_bound")
+            print(f"           drift {dr['drift']:+.3g} ± {dr['drift_err']:.2g} per {unit} "
+                  f"(|drift| < {dr['drift_bound']:.3g} at {100 * dr['level']:.1f} %): a relaxation to 1 + 2.5 phi "
+                  f"would take > {'inf' if tau is None else f'{tau:.3g}'} {unit}s; a slower one cannot be excluded")
     print(f"started    {d['started']}   finished {d['finished']}")
     if d["error"]:
         print(f"error      {d['error']}")

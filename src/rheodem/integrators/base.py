@@ -83,6 +83,12 @@ class Integrator(ABC):
     def restore(self, fields: dict[str, np.ndarray]) -> None:
         """Restore what :meth:`checkpoint` returned."""
 
+    def interactions(self):
+        """The per-step record of interacting pairs (:class:`rheodem.integrators.overdamped.activity.
+        InteractionRecord`) the driver summarises and resets at each cycle start, or None when
+        the scheme keeps none (then the absorbing stop is not available)."""
+        return None
+
     def warnings(self) -> list[str]:
         """Stability or validity warnings about the settings."""
         return []

@@ -4,11 +4,16 @@ OS: every stress sample adds its trapezoid piece to the current cycle's integral
 ``int Sxy cos(wt) dt`` and ``int Sxy sin(wt) dt`` (samples fall on the cycle boundaries),
 so at each cycle end eta' and eta'' of that cycle are known, as ``rheodem analyze``
 computes them. The run is steady when :func:`~rheodem.analysis.rheology.oscillatory_plateaus`
-finds no drift of eta' nor eta'' over the trailing ``window`` cycles.
+finds no drift of eta' nor eta'' over the trailing ``window`` cycles **and** the slow-drift
+test (:func:`rheodem.analysis.drift.slow_drift`: the last window against the window ending
+at about n/2) finds none either, so a relaxation much slower than the window is not taken
+for a plateau; the verdict (drift per cycle, its error, the implied lower bound on the
+relaxation time) is kept in :attr:`SteadyStateMonitor.verdict` for run.json.
 
 SS: eta_r = Sxy / gamma_dot of every sample; steady when
 :func:`~rheodem.analysis.statistics.plateau` finds no drift over the trailing ``window``
-units of strain (tested at every unit of strain).
+units of strain and the slow-drift test none against the window ending at half the strain
+(tested at every unit of strain).
 
 The monitor's arrays go into the checkpoint, so a resumed run takes the same decision.
 """
@@ -19,6 +24,7 @@ import math
 
 import numpy as np
 
+from rheodem.analysis.drift import slow_drift
 from rheodem.integrators.samples import N_HEAD
 from rheodem.schedule import Schedule
 
@@ -39,8 +45,12 @@ class SteadyStateMonitor:
     """
 
     def __init__(self, schedule: Schedule, strain_amplitude: float | None, angular_frequency: float | None,
-                 window: int):
+                 window: int, floor: float = 1.0):
         self.schedule = schedule
+        self.floor = float(floor)
+        #: The slow-drift verdict of the last test (:meth:`rheodem.analysis.drift.SlowDrift.as_dict`
+        #: for eta' in OS, eta_r in SS), or None before the first test.
+        self.verdict: dict | None = None
         self.window = int(window)
         self.oscillatory = schedule.oscillatory
         self.g0 = float(strain_amplitude or 0.0)
@@ -93,8 +103,14 @@ class SteadyStateMonitor:
             if n < self.window:
                 return False
             gamma_tot = 4.0 * self.g0 * np.arange(1, n + 1)
-            p1, p2 = oscillatory_plateaus(np.array(self.eta1), np.array(self.eta2), gamma_tot, self.window)
-            return bool(p1.steady and p2.steady)
+            e1, e2 = np.array(self.eta1), np.array(self.eta2)
+            p1, p2 = oscillatory_plateaus(e1, e2, gamma_tot, self.window)
+            cyc = np.arange(1, n + 1, dtype=np.float64)
+            d1 = slow_drift(e1, cyc, self.window, self.floor, level=0.975)
+            d2 = slow_drift(e2, cyc, self.window, 0.0, level=0.975)
+            self.verdict = {**d1.as_dict(), "unit": "cycle", "window_trend_steady": bool(p1.steady and p2.steady),
+                            "eta2_steady": d2.steady}
+            return bool(p1.steady and p2.steady and d1.steady and d2.steady)
         from rheodem.analysis.statistics import plateau
 
         if self.units_done < self.window * (1.0 - 1e-9):
@@ -102,7 +118,10 @@ class SteadyStateMonitor:
         strain = np.array(self.ss_strain)
         eta = np.array(self.ss_eta)
         k = int(np.searchsorted(strain, strain[-1] - self.window, side="left"))
-        return bool(plateau(eta[k:], x=strain[k:], window=eta.size - k).steady)
+        trend = plateau(eta[k:], x=strain[k:], window=eta.size - k).steady
+        d = slow_drift(eta, strain, self.window, self.floor)
+        self.verdict = {**d.as_dict(), "unit": "strain", "window_trend_steady": bool(trend)}
+        return bool(trend and d.steady)
 
     # ------------------------------------------------------------------ checkpoint
     def checkpoint(self) -> dict[str, np.ndarray]:

@@ -55,20 +55,26 @@ from rheodem.sweep.execute import CASE_FILE, OUTCOME_FILE, inspect_case
 
 __all__ = ["collect", "collect_tables", "write_tables", "read_results_csv", "table_columns", "case_rows_analysis",
            "case_cycles", "CycleTable", "write_cycle_tables", "read_cycle_table", "ParquetUnavailable",
-           "ANALYSIS_FILE", "CYCLES_FILE", "STRING_COLUMNS", "CYCLE_VALUE_COLUMNS", "INSTALL_HINT"]
+           "ANALYSIS_FILE", "CYCLES_FILE", "STRING_COLUMNS", "CYCLE_VALUE_COLUMNS", "CYCLE_ACTIVITY_COLUMNS",
+           "INSTALL_HINT"]
 
 ANALYSIS_FILE = "analysis.json"
 #: Per-case cache of the per-cycle viscosities (numpy ``.npz``), next to ``analysis.json``.
 CYCLES_FILE = "cycles.npz"
-_CYCLES_VERSION = 1
+_CYCLES_VERSION = 2
 #: Columns that are always text (a hash such as ``120e45678901`` must not become a number).
 STRING_COLUMNS = frozenset({"case", "sweep", "status", "error", "flow", "warnings", "analysis_error",
                             "msd_lag_unit", "msd_dims", "gap_histogram.edges", "gap_histogram.counts",
                             "kind", "stop_reason", "cycles_error"})
 #: Per-cycle columns of the cycle table (after the case constants): cycle number n (1-based),
 #: accumulated strain 4 gamma0 n, eta', eta'', |eta*| and eta'_c of each contribution (relative).
+#: Then the stroboscopic activity of the cycle from the run's ``activity.csv``
+#: (:mod:`rheodem.analysis.activity`; empty for runs without one).
+CYCLE_ACTIVITY_COLUMNS = ("active_fraction", "mean_displacement", "msd", "pairs_h_out_start", "interacting_pairs",
+                          "interacting_fraction", "max_pairs_in_range", "max_contacts", "absorbing")
 CYCLE_VALUE_COLUMNS = ("n", "gamma_tot", "eta_prime", "eta_double_prime", "eta_star", "eta_prime_stokes",
-                       "eta_prime_lubrication", "eta_prime_contact", "eta_prime_repulsion", "eta_prime_attraction")
+                       "eta_prime_lubrication", "eta_prime_contact", "eta_prime_repulsion",
+                       "eta_prime_attraction") + CYCLE_ACTIVITY_COLUMNS
 #: Case constants of the cycle table, after ``case, sweep, status`` and the swept dotted keys.
 CYCLE_CASE_COLUMNS = ("flow", "kind", "strain_amplitude", "angular_frequency", "size_ratio", "sr_repl", "sr_attr")
 INSTALL_HINT = "pip install 'rheodem[sweep]'  (or: pip install pyarrow)"
@@ -165,8 +171,9 @@ def case_cycles(case_dir: str | Path, strain_amplitude: float, angular_frequency
 
     Returns:
         ``{"n": int64 cycle numbers (1-based), "eta_prime", "eta_double_prime",
-        "eta_prime_<c>" for c in stokes, lubrication, contact, repulsion, attraction}``
-        (float64, nan where the log lacks a contribution), or None without ``stress.csv``.
+        "eta_prime_<c>" for c in stokes, lubrication, contact, repulsion, attraction}`` and
+        the :data:`CYCLE_ACTIVITY_COLUMNS` of ``activity.csv`` (float64, nan where the log
+        lacks a contribution or the run an activity row), or None without ``stress.csv``.
     """
     from rheodem.analysis.cycles import CycleViscosity, read_stress_columns
 
@@ -176,7 +183,13 @@ def case_cycles(case_dir: str | Path, strain_amplitude: float, angular_frequency
         st = src.stat()
     except OSError:
         return None
+    try:
+        sa = (d / "activity.csv").stat()
+        act_key = [sa.st_size, sa.st_mtime_ns]
+    except OSError:
+        act_key = None
     key = json.dumps({"version": _CYCLES_VERSION, "stress.csv": [st.st_size, st.st_mtime_ns],
+                      "activity.csv": act_key,
                       "strain_amplitude": float(strain_amplitude), "angular_frequency": float(angular_frequency)})
     cache = d / CYCLES_FILE
     if not refresh and cache.is_file():
@@ -190,6 +203,7 @@ def case_cycles(case_dir: str | Path, strain_amplitude: float, angular_frequency
     out: dict[str, np.ndarray] = {"n": cv.n, "eta_prime": cv.eta_prime, "eta_double_prime": cv.eta_double_prime}
     for c, v in cv.eta_prime_contributions.items():
         out[f"eta_prime_{c}"] = np.full(cv.n_cycles, np.nan) if v is None else v
+    out.update(_activity_columns(d, cv.n))
     tmp = d / (CYCLES_FILE + f".tmp{os.getpid()}")
     try:
         with tmp.open("wb") as fh:
@@ -197,6 +211,24 @@ def case_cycles(case_dir: str | Path, strain_amplitude: float, angular_frequency
         tmp.replace(cache)
     except OSError:  # a read-only case directory still gives its cycles
         tmp.unlink(missing_ok=True)
+    return out
+
+
+def _activity_columns(case_dir: Path, n: np.ndarray) -> dict[str, np.ndarray]:
+    """The :data:`CYCLE_ACTIVITY_COLUMNS` of ``activity.csv`` on the cycles ``n`` (nan where
+    the run has no row: no file, or the last cycle's row not written yet)."""
+    from rheodem.analysis.activity import NOT_RECORDED, read_activity
+
+    out = {c: np.full(n.size, np.nan) for c in CYCLE_ACTIVITY_COLUMNS}
+    a = read_activity(case_dir)
+    if a is None or a["cycle"].size == 0:
+        return out
+    pos = {int(round(c)): k for k, c in enumerate(a["cycle"])}
+    idx = np.array([pos.get(int(m), -1) for m in n], dtype=np.int64)
+    ok = idx >= 0
+    for c in CYCLE_ACTIVITY_COLUMNS:
+        v = a[c][idx[ok]]
+        out[c][ok] = np.where(v == NOT_RECORDED, np.nan, v)  # no per-step record (inertial runs)
     return out
 
 

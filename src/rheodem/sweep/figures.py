@@ -632,7 +632,9 @@ def case_cycle_series(rows: list[dict[str, Any]], cycles: Any) -> list[CaseCycle
         if row is not None and row.get("eta_star") is not None:
             final = (float(row["eta_star"]), float(row.get("eta_star_err") or 0.0))
             reason = row.get("stop_reason")
-            if reason == "steady" or (reason != "cap" and row.get("steady") is True):
+            if reason == "absorbing":
+                state = "absorbing"
+            elif reason == "steady" or (reason != "cap" and row.get("steady") is True):
                 state = "steady"
             elif reason == "cap":
                 state = "capped"
@@ -648,12 +650,15 @@ def _value_at(c: CaseCycles, n: int, window: int) -> tuple[float, float] | None:
     """Mean and block-averaged error of |eta*| over cycles n - window + 1 .. n (None if not all run).
 
     A case that stopped because it was steady (``until_steady``: the drift test passed) before
-    n enters with its plateau: it would have stayed there, which is what the test asserts.
+    n enters with its plateau: it would have stayed there, which is what the test asserts; one
+    that stopped absorbing enters with its last cycle, which every later cycle repeats.
     """
     from rheodem.analysis.statistics import block_average
 
     if c.n[-1] < n and c.state == "steady" and c.final is not None:
         return c.final
+    if c.n[-1] < n and c.state == "absorbing":  # every later cycle repeats the last, exactly
+        return float(c.y[-1]), 0.0
     lo = n - window
     sel = (c.n > lo) & (c.n <= n)
     if int(sel.sum()) < window or c.n[-1] < n:

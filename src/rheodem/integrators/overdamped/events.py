@@ -52,6 +52,7 @@ import numpy as np
 from rheodem.box import wrap_offset, wrap_positions_shifts
 from rheodem.flow import rate_at, strain_at
 from rheodem.forces.pairs import N_STATS, P_H_IN
+from rheodem.integrators.overdamped.activity import record_interactions, transfer_seen
 from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_FREE, coulomb_switch, finish_step,
                                                      pair_scratch, pair_status, prepare_step, right_hand_side)
 from rheodem.integrators.overdamped.crossings import (crossing_weights, find_crossings, gap_error, list_gaps,
@@ -118,15 +119,17 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                    pair_i, pair_j, xi, fric, nonaffine, max_na, travel, strain_total,
                    lx, ly, lz, y0, phi, fp, t, dt_cur, dt_next, step, t_stop, max_steps,
                    sample_dt, frame_dt, t_end, reach, skin, initial, samples, work,
-                   status, h0, mode1, xi1, fric1, U_prev, K2_prev, t_prev, factors, factor_age):
+                   status, h0, mode1, xi1, fric1, U_prev, K2_prev, t_prev, factors, factor_age,
+                   irec, seen_pair, seen_part):
     """Advance from ``t`` (velocities ``U`` solved there, for a step ``dt_cur``) to ``t_stop``
     or by ``max_steps`` steps; the arguments are those of
     :func:`rheodem.integrators.overdamped.heun.advance_heun` plus the scheme's own:
     per-pair ``status`` (interaction flags of the solve at ``t``), ``h0`` (gaps there),
     ``mode1``, ``xi1``, ``fric1`` (contact modes and history of that solve), ``U_prev``
     (the velocities of the previous step's start, for the warm start) and ``t_prev`` (its
-    time, a 1-array). Returns those of ``advance_heun`` plus the per-pair arrays and
-    ``t_prev``."""
+    time, a 1-array), and the interaction record of :mod:`.activity` (``irec``,
+    ``seen_pair``, ``seen_part``). Returns those of ``advance_heun`` plus the per-pair arrays
+    and ``seen_pair``."""
     n = pos.shape[0]
     volume = lx * ly * lz
     amin, amax = radius_range(radius)
@@ -324,6 +327,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
         if rebuilt:
             new_i, new_j = build_pairs(pos, radius, lx, ly, lz, delta, reach + skin)
             xi, fric = transfer_history(pair_i, pair_j, xi, fric, new_i, new_j)
+            seen_pair = transfer_seen(pair_i, pair_j, seen_pair, new_i, new_j, irec)
             pair_i = new_i
             pair_j = new_j
             P = pair_i.shape[0]
@@ -345,6 +349,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                                      dt, prm, geo, mode1, ft_applied, ft_trial, status, rate, y0, stokes_diag, b,
                                      inv_blocks, rtol, maxiter, on_sample, stress, stats, xi1, fric1, work, cg_work,
                                      refactor)
+        record_interactions(geo, pair_i, pair_j, seen_pair, seen_part, irec)
         pair_status(geo, prm, status)
         if not rebuilt:  # pairs that crossed in this step follow their gaps in the next one
             for p in range(P):
@@ -373,7 +378,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
         if not final and ctl[C_GAP] * t_gap < dt_next:
             dt_next = ctl[C_GAP] * t_gap
     return (pair_i, pair_j, xi, fric, max_na, travel, strain_total, t, dt_cur, dt_next, step, n_samples,
-            status, h0, mode1, xi1, fric1)
+            status, h0, mode1, xi1, fric1, seen_pair)
 
 
 class EventsScheme:
@@ -401,11 +406,12 @@ class EventsScheme:
             self.xi1 = np.zeros((P, 3))
             self.fric1 = np.zeros(P, np.int8)
 
-    def advance(self, *args):
+    def advance(self, *args, record):
         self._sized(args[9].shape[0])
         res = advance_events(*args, self.status, self.h0, self.mode1, self.xi1, self.fric1, self.U_prev,
-                             self.K2_prev, self.t_prev, self.factors, self.factor_age)
-        self.status, self.h0, self.mode1, self.xi1, self.fric1 = res[12:]
+                             self.K2_prev, self.t_prev, self.factors, self.factor_age, record.acc,
+                             record.sized(args[9].shape[0]), record.seen_part)
+        self.status, self.h0, self.mode1, self.xi1, self.fric1, record.seen_pair = res[12:]
         return res[:12]
 
     def checkpoint(self) -> dict[str, np.ndarray]:

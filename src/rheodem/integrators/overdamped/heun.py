@@ -60,6 +60,7 @@ from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, 
 from rheodem.integrators.overdamped.imposed_stress import stress_controlled_solve
 from rheodem.integrators.overdamped.solver import active_pairs, block_preconditioner, pcg
 from rheodem.integrators.samples import sample_row
+from rheodem.integrators.overdamped.activity import record_interactions, transfer_seen
 from rheodem.neighbors import build_pairs, list_is_stale, transfer_history
 
 #: Landing on a sample strain: largest relative difference between the step the solve used
@@ -96,7 +97,7 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
                  pair_i, pair_j, xi, fric, nonaffine, max_na, travel, strain_total,
                  lx, ly, lz, y0, phi, fp, t, dt_cur, dt_next, step, t_stop, max_steps,
                  sample_dt, frame_dt, t_end, reach, skin, initial, samples, work,
-                 seg, strain, rate, U0, Uh):
+                 seg, strain, rate, U0, Uh, irec, seen_pair, seen_part):
     """Advance from time ``t`` (velocities ``U`` (N, 6) solved there for a step ``dt_cur``)
     to ``t_stop`` or by ``max_steps`` steps, whichever comes first.
 
@@ -107,9 +108,10 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
     accumulated strain). ``strain``, ``rate``: the Lees–Edwards strain and the rate at ``t``
     (used under imposed stress, where they are state; else functions of time); ``U0``,
     ``Uh``: the two velocity parts of the imposed-stress solve (warm starts; empty
-    otherwise). Returns ``(pair_i, pair_j, xi, fric, max_na, travel, strain_total, t,
-    dt_cur, dt_next, step, n_samples, strain, rate)``; ``work`` accumulates the counters
-    ``W_*``.
+    otherwise); ``irec``, ``seen_pair``, ``seen_part``: the interaction record of
+    :mod:`.activity`. Returns ``(pair_i, pair_j, xi, fric, max_na, travel, strain_total, t,
+    dt_cur, dt_next, step, n_samples, strain, rate, seen_pair)``; ``work`` accumulates the
+    counters ``W_*``.
     """
     n = pos.shape[0]
     volume = lx * ly * lz
@@ -257,6 +259,7 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
         if list_is_stale(max_na, travel, rc_max, skin):
             new_i, new_j = build_pairs(pos, radius, lx, ly, lz, delta, reach + skin)
             xi, fric = transfer_history(pair_i, pair_j, xi, fric, new_i, new_j)
+            seen_pair = transfer_seen(pair_i, pair_j, seen_pair, new_i, new_j, irec)
             pair_i = new_i
             pair_j = new_j
             P = pair_i.shape[0]
@@ -331,6 +334,7 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
                     break
                 work[W_VIOL] += 1
                 coulomb_switch(mode, geo, ft_applied, ft_trial)
+        record_interactions(geo, pair_i, pair_j, seen_pair, seen_part, irec)
         if on_sample:
             sample_row(samples[n_samples], step, t, strain, strain_total, rate, stress, stats, volume, phi)
             n_samples += 1
@@ -343,4 +347,4 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
             fric[p] = fric_new[p]
         dt_next = displacement_bound(U, pos, rate, y0, vslide, t_gap, amin, ctl)
     return (pair_i, pair_j, xi, fric, max_na, travel, strain_total, t, dt_cur, dt_next, step, n_samples,
-            strain, rate)
+            strain, rate, seen_pair)

@@ -29,6 +29,7 @@ from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, 
                                                     SEG_CLOCK, SEG_END_SAMPLE, W_CROSSINGS, W_ITERS, W_LAND_MISMATCH,
                                                     W_LAND_SOLVES, W_LANDINGS, W_REBUILDS, W_REJECTED, W_RESID,
                                                     W_RESOLVES, W_SOLVES, W_STEPS, W_VIOL)
+from rheodem.integrators.overdamped.activity import InteractionRecord
 from rheodem.integrators.overdamped.heun import advance_heun
 from rheodem.integrators.samples import N_SAMPLE_COLS
 from rheodem.schedule import CLOCK_STRAIN, Segment
@@ -73,6 +74,7 @@ class OverdampedIntegrator(Integrator):
         else:
             self.dt_next = integ["dt"]
         self.dt_cur = self.dt_next
+        self.record = InteractionRecord(n)
         if self.scheme == "heun_events":
             from rheodem.integrators.overdamped.events import EventsScheme
             self._events = EventsScheme(system)
@@ -163,12 +165,14 @@ class OverdampedIntegrator(Integrator):
                 state.time, self.dt_cur, self.dt_next, state.step, t_stop, max_steps, sample_dt,
                 frame_dt, t_end, s.reach, s.skin, initial, samples, self.work_counters)
         if self._events is not None:
-            res = self._events.advance(*args)
+            res = self._events.advance(*args, record=self.record)
             strain, rate = self.flow.strain(res[7]), self.flow.rate(res[7])
             res = res[:12]
         else:
-            res = advance_heun(*args, segv, state.strain, state.rate, self.U0, self.Uh)
-            strain, rate = res[12], res[13]
+            rec = self.record
+            res = advance_heun(*args, segv, state.strain, state.rate, self.U0, self.Uh, rec.acc,
+                               rec.sized(len(state.pair_i)), rec.seen_part)
+            strain, rate, rec.seen_pair = res[12], res[13], res[14]
             res = res[:12]
         (state.pair_i, state.pair_j, state.xi, state.frictional, state.max_nonaffine, state.strain_travel,
          state.strain_total, state.time, self.dt_cur, self.dt_next, state.step, n_samples) = res
@@ -185,6 +189,7 @@ class OverdampedIntegrator(Integrator):
             out.update(U0=self.U0.copy(), Uh=self.Uh.copy(), uh_ready=np.asarray(self._uh_ready))
         if self._events is not None:
             out.update(self._events.checkpoint())
+        out.update(self.record.checkpoint())
         return out
 
     def restore(self, fields: dict[str, np.ndarray]) -> None:
@@ -199,6 +204,10 @@ class OverdampedIntegrator(Integrator):
             self._uh_ready = bool(fields["uh_ready"])
         if self._events is not None:
             self._events.restore(fields)
+        self.record.restore(fields)
+
+    def interactions(self) -> InteractionRecord:
+        return self.record
 
     def work(self) -> dict[str, float]:
         names = dict(_WORK_NAMES)

@@ -1,0 +1,204 @@
+"""The relaxation law of repulsive OS, measured on the law sweeps (issue: "What the model
+predicts in oscillatory shear").
+
+    python examples/paper/law.py examples/paper/law_os_repulsive [examples/paper/law_os_repulsive_paper] \
+        --out examples/paper/results
+
+Reads the sweep directories (``rheodem collect`` is run on them, caches used), and writes to
+``--out``:
+
+- ``law_cases.csv``: one row per case: packing, gamma0, Sr_repl, how it stopped, cycles run,
+  n_1/2 (censored: a lower bound), the absorbing cycle (or a lower bound), the same in
+  accumulated strain gamma_tot = 4 gamma0 n, the fraction still to relax at the end, and the
+  case's CPU seconds;
+- ``law.json``: the laws tau = C Sr^a gamma0^b (tau = n_1/2 and n_abs; all packings, the
+  random packings alone, the paper's file alone) with bootstrap-over-packings confidence
+  intervals; the collapse test with the exact limit; |eta*| after n = 10 ... 2000 cycles per
+  point (ensemble mean and s.e.) and its power-law slope per (gamma0, n); the n / tau window
+  where the law's slope at fixed n is the paper's 1/5; the cost;
+- ``fig7_relaxation_law.png`` and ``fig2l_viscosity_law.png``
+  (:mod:`rheodem.sweep.figure_relaxation`),
+
+and prints the tables of the results README. Nothing is fitted toward the paper.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rheodem.sweep.figure_relaxation import FIG2_CYCLES, figure_relaxation_law, figure_viscosity_law
+from rheodem.sweep.figures import FigureError, fit_power_law, load_tables
+from rheodem.sweep.relaxation_study import (exact_collapse, fit_laws, law_slope, master_curve_binned,
+                                            relaxation_cases, viscosity_at_n)
+
+
+def _f(v: Any, fmt: str = "{:.3g}") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    return fmt.format(v)
+
+
+def _json(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _json(x) for k, x in v.items() if not str(k).startswith("_")}
+    if isinstance(v, (list, tuple)):
+        return [_json(x) for x in v]
+    if isinstance(v, (np.floating, float)):
+        return None if not math.isfinite(float(v)) else float(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def cpu_seconds(sweep_dirs: list[Path]) -> dict[str, float]:
+    """CPU seconds of the finished and of the incomplete cases of each sweep (outcome.json)."""
+    out = {}
+    for d in sweep_dirs:
+        tot = 0.0
+        for oc in (d / "cases").glob("*/outcome.json"):
+            try:
+                o = json.loads(oc.read_text())
+            except (OSError, ValueError):
+                continue
+            tot += float(o.get("cpu_seconds") or 0.0)
+            prev = o.get("previous") or {}
+            tot += float(prev.get("cpu_seconds") or 0.0) if isinstance(prev, dict) else 0.0
+        out[d.name] = tot
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("sweeps", nargs="+", type=Path)
+    ap.add_argument("--out", type=Path, default=Path("examples/paper/results"))
+    ap.add_argument("--bootstrap", type=int, default=2000)
+    ap.add_argument("--no-collect", action="store_true", help="use the tables as they are")
+    args = ap.parse_args()
+    if not args.no_collect:
+        for d in args.sweeps:
+            subprocess.run([sys.executable, "-m", "rheodem.cli", "collect", str(d), "--quiet"], check=True)
+    rows, cycles = load_tables([str(d) for d in args.sweeps])
+    # incomplete (still running) cases count with their whole cycles: censored where they end
+    from rheodem.sweep.collect import collect_tables
+
+    all_rows = [r for d in args.sweeps for r in collect_tables(d)[0]]
+    cases = relaxation_cases(all_rows, cycles)
+    status = {r["case"]: r.get("status") for r in all_rows}
+    args.out.mkdir(parents=True, exist_ok=True)
+    cpu = cpu_seconds(args.sweeps)
+    per_case_cpu = {}
+    for d in args.sweeps:
+        for oc in (d / "cases").glob("*/outcome.json"):
+            try:
+                per_case_cpu[oc.parent.name] = float(json.loads(oc.read_text()).get("cpu_seconds") or 0.0)
+            except (OSError, ValueError):
+                pass
+    with (args.out / "law_cases.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["case", "status", "packing", "gamma0", "sr_repl", "stop_reason", "cycles", "eta_prime_1",
+                    "n_half", "n_half_censored", "n_absorbing", "n_absorbing_is_bound", "gamma_half", "gamma_absorbing",
+                    "remaining_fraction", "cpu_seconds"])
+        for c in sorted(cases, key=lambda c: (c.packing, c.gamma0, c.sr)):
+            r = c.relaxation
+            w.writerow([c.case, status.get(c.case), c.packing, c.gamma0, c.sr, c.stop_reason, r.cycles,
+                        f"{c.eta_prime[0]:.6g}", f"{r.n_half_bound:.4g}", int(r.censored), f"{r.n_absorbing_bound:.0f}",
+                        int(not math.isfinite(r.n_absorbing)), f"{4 * c.gamma0 * r.n_half_bound:.4g}",
+                        f"{4 * c.gamma0 * r.n_absorbing_bound:.4g}", f"{r.remaining:.3g}",
+                        f"{per_case_cpu.get(c.case, float('nan')):.0f}"])
+    out: dict[str, Any] = {"cases": len(cases), "finished": sum(status.get(c.case) == "finished" for c in cases),
+                           "cpu_hours": {k: v / 3600 for k, v in cpu.items()}}
+    laws = {}
+    for series in (None, "seeds", "file"):
+        key = series or "all"
+        laws[key] = fit_laws(cases, n_bootstrap=args.bootstrap, series=series)
+    out["laws"] = laws
+    law = laws["all"].get("_n_half_law")
+    # the collapse test with the exact limit
+    try:
+        col, used = exact_collapse(cases, n_bootstrap=200)
+        out["collapse"] = {"alpha": col.alpha, "alpha_ci": list(col.alpha_ci) if hasattr(col, "alpha_ci") else None,
+                           "beta": col.beta, "quality": col.quality, "noise_floor": col.noise_floor,
+                           "collapsed": bool(col.collapsed), "series": len(used),
+                           "quality_reference": {k: v for k, v in col.quality_reference.items()}}
+    except (ValueError, AttributeError) as exc:
+        out["collapse"] = {"error": str(exc)}
+    # the law's slope at fixed n along the master curve, and where it is the paper's 1/5
+    if law is not None:
+        curve = master_curve_binned(cases, lambda c: float(law.predict(c.sr, c.gamma0)))
+        e1 = float(np.median([c.relaxation.excess_first for c in cases]))
+        s = law_slope(curve, law.a, e1, float(np.median([c.eta_inf for c in cases])))
+        band = np.isfinite(s) & (s >= 0.15) & (s <= 0.25)
+        out["master_curve"] = {"x": curve["x"].tolist(), "f": curve["f"].tolist(), "f16": curve["f16"].tolist(),
+                               "f84": curve["f84"].tolist(), "law_slope": s.tolist(),
+                               "slope_max": float(np.nanmax(s)), "x_at_slope_max": float(curve["x"][np.nanargmax(s)]),
+                               "x_window_slope_0.15_0.25": ([float(curve["x"][band].min()), float(curve["x"][band].max())]
+                                                            if band.any() else None)}
+    # Fig. 2 from the law: |eta*| after n cycles and its slope per (gamma0, n)
+    fig2 = viscosity_at_n(cases, FIG2_CYCLES)
+    out["fig2"] = fig2
+    slopes = []
+    for g in sorted({r["gamma0"] for r in fig2}):
+        for n in FIG2_CYCLES:
+            pts = [r for r in fig2 if r["gamma0"] == g and r["n"] == n and r["packings"] == r["of"] and r["of"] > 0]
+            try:
+                p = fit_power_law([r["sr"] for r in pts], [r["eta_star"] for r in pts])
+                slopes.append({"gamma0": g, "n": n, "slope": p.slope, "err": p.slope_err, "points": p.n,
+                               "sr_max": max(r["sr"] for r in pts)})
+            except FigureError:
+                pass
+    out["fig2_slopes"] = slopes
+    (args.out / "law.json").write_text(json.dumps(_json(out), indent=1) + "\n")
+    try:
+        figure_relaxation_law(rows if rows else all_rows, args.out / "fig7_relaxation_law.png", cycles,
+                              n_bootstrap=min(args.bootstrap, 500))
+        figure_viscosity_law(all_rows, args.out / "fig2l_viscosity_law.png", cycles)
+    except FigureError as exc:
+        print(f"figures: {exc}", file=sys.stderr)
+    _print(out, cases)
+    return 0
+
+
+def _print(out: dict[str, Any], cases) -> None:
+    print(f"cases: {out['cases']} ({out['finished']} finished); CPU hours: "
+          + ", ".join(f"{k} {v:.2f}" for k, v in out["cpu_hours"].items()))
+    print("\n| series | tau | C [cycles] | a (Sr) 95 % CI | b (gamma0) 95 % CI | scatter (log10) | runs used | censored |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for key, d in out["laws"].items():
+        for name in ("n_half", "n_absorbing"):
+            v = d.get(name)
+            if not v or "error" in v:
+                continue
+            print(f"| {key} | {name} | {_f(v['prefactor'])} | {v['a']:.3f} [{v['a_ci'][0]:.3f}, {v['a_ci'][1]:.3f}] | "
+                  f"{_f(v['b'], '{:.3f}')} [{_f(v['b_ci'][0], '{:.3f}')}, {_f(v['b_ci'][1], '{:.3f}')}] | "
+                  f"{v['scatter_log10']:.3f} | {v['n_used']} | {v['censored']} |")
+    pts = (out["laws"]["all"].get("n_half") or {}).get("points") or []
+    if pts:
+        print("\n| gamma0 | Sr_repl | runs | n_1/2 (geometric mean) | sd of log10 | censored |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        for p in pts:
+            m = p["log10_tau_mean"]
+            print(f"| {p['gamma0']:g} | {p['sr']:.3g} | {p['runs']} | {_f(10 ** m if m is not None else None)} | "
+                  f"{_f(p['log10_tau_sd'])} | {p['runs'] - p['uncensored']} (> {_f(p['tau_lower_bound'])}) |")
+    mc = out.get("master_curve")
+    if mc:
+        print(f"\nlaw slope at fixed n: max {mc['slope_max']:.3f} at n/tau = {mc['x_at_slope_max']:.3g}; "
+              f"0.15-0.25 for n/tau in {mc['x_window_slope_0.15_0.25']}")
+    print("\ncollapse (exact eta_inf):", {k: v for k, v in out["collapse"].items() if k != "quality_reference"})
+    print("\n| gamma0 | n | slope of |eta*| vs Sr | points | Sr max |")
+    print("| --- | --- | --- | --- | --- |")
+    for s in out["fig2_slopes"]:
+        print(f"| {s['gamma0']:g} | {s['n']} | {s['slope']:+.3f} ± {_f(s['err'], '{:.3f}')} | {s['points']} | "
+              f"{s['sr_max']:.3g} |")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

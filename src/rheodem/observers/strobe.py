@@ -1,0 +1,165 @@
+"""The stroboscopic record of an oscillatory run: positions at every cycle start
+(``strobe.gsd``) and one row of activity per cycle (``activity.csv``); the observables and
+the absorbing test are defined in :mod:`rheodem.analysis.activity`.
+
+``strobe.gsd`` holds, per frame, only ``log/particles/unwrapped_position`` (float64, N x 3,
+[a]), ``log/rheodem/time`` and ``log/rheodem/cycle`` (and the step): 12 kB per cycle at
+N = 500, against ~70 kB for a trajectory frame. Both files are appended as the run goes,
+flushed (and the CSV fsynced) before each checkpoint, and cut back to the checkpoint on
+resume (:func:`rheodem.integrity.repair_csv`, :func:`~rheodem.integrity.repair_trajectory`);
+the positions of the last cycle start travel in the checkpoint, so a resumed run writes the
+same rows as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rheodem.analysis.activity import (ACTIVITY_COLUMNS, NO_PAIR_GAP, NOT_RECORDED, affine_min_gap,
+                                       displacement_stats, pairs_within)
+from rheodem.safeio import guard_output
+
+__all__ = ["StroboscopicRecorder"]
+
+
+class StroboscopicRecorder:
+    """Writes ``strobe.gsd`` and ``activity.csv`` at every cycle start of an OS run.
+
+    Args:
+        run_dir: the run directory.
+        system: the particle system (radii, box, interaction reach, h_out).
+        gamma0: strain amplitude.
+        threshold: stroboscopic displacement [a_min] above which a particle is active.
+        h_out: lubrication outer cutoff [a] (the pairs counted at the cycle start).
+    """
+
+    def __init__(self, run_dir: Path, system, gamma0: float, threshold: float, h_out: float):
+        self.run_dir = Path(run_dir)
+        self.system = system
+        self.gamma0 = float(gamma0)
+        self.threshold = float(threshold)
+        self.h_out = float(h_out)
+        self.gsd_path = self.run_dir / "strobe.gsd"
+        self.csv_path = self.run_dir / "activity.csv"
+        self._file = None
+        self.frames = 0
+        self.rows = 0
+        self._prev: np.ndarray | None = None  # unwrapped positions of the last cycle start
+        self._prev_pairs = NOT_RECORDED  # pairs inside h_out there
+        #: The last row written (a dict of ACTIVITY_COLUMNS), or None.
+        self.last: dict[str, float] | None = None
+
+    # ------------------------------------------------------------------ files
+    def open(self, resume: bool = False) -> None:
+        """Create the files, or (resume) append to them after the repair."""
+        import gsd.fl
+
+        with guard_output(self.gsd_path):
+            if resume and self.gsd_path.exists():
+                self._file = gsd.fl.open(str(self.gsd_path), "r+")
+                self.frames = self._file.nframes
+            else:
+                self._file = gsd.fl.open(str(self.gsd_path), "w", application="rheodem strobe",
+                                         schema="hoomd", schema_version=[1, 4])
+                self.frames = 0
+        with guard_output(self.csv_path):
+            if not (resume and self.csv_path.exists()):
+                self.csv_path.write_text(",".join(ACTIVITY_COLUMNS) + "\n")
+                self.rows = 0
+            else:
+                with self.csv_path.open("rb") as fh:
+                    self.rows = max(sum(1 for _ in fh) - 1, 0)
+
+    def close(self) -> None:
+        if self._file is not None:
+            f, self._file = self._file, None
+            with guard_output(self.gsd_path):
+                f.close()
+
+    # ------------------------------------------------------------------ records
+    def start(self, state, strain: float) -> None:
+        """The t = 0 frame of a fresh run (no activity row)."""
+        self._write_frame(state, 0.0)
+        self._prev = state.unwrapped.copy()
+        self._prev_pairs = float(pairs_within(state.position, self.system.radius, self.system.box, strain,
+                                              self.h_out))
+
+    def cycle_end(self, state, strain: float, cycle: float,
+                  interactions: dict[str, float] | None) -> dict[str, float] | None:
+        """The state is at the end of cycle ``cycle`` (= the next one's start): its frame and
+        its activity row. ``interactions``: the integrator's per-step record of the cycle
+        (:meth:`rheodem.integrators.overdamped.activity.InteractionRecord.summary`), or None
+        (not recorded: those columns are :data:`NOT_RECORDED` and the cycle is never absorbing).
+
+        Returns the row, or None when the record has no start yet (a run resumed from a
+        checkpoint written before the record existed: it starts at this cycle)."""
+        s = self.system
+        if self._prev is None:
+            self._write_frame(state, cycle)
+            self._prev = state.unwrapped.copy()
+            self._prev_pairs = float(pairs_within(state.position, s.radius, s.box, strain, self.h_out))
+            return None
+        row: dict[str, float] = {"step": float(state.step), "t": float(state.time), "cycle": float(cycle)}
+        row.update(displacement_stats(self._prev, state.unwrapped, self.threshold))
+        row["pairs_h_out_start"] = self._prev_pairs
+        if interactions is not None:
+            row["interacting_pairs"] = interactions["interacting_pairs"]
+            row["interacting_fraction"] = interactions["interacting_particles"] / s.n
+            row["max_pairs_in_range"] = interactions["max_pairs_in_range"]
+            row["max_contacts"] = interactions["max_contacts"]
+        else:
+            for k in ("interacting_pairs", "interacting_fraction", "max_pairs_in_range", "max_contacts"):
+                row[k] = NOT_RECORDED
+        quiet = interactions is not None and row["max_pairs_in_range"] == 0 and row["max_contacts"] == 0
+        gap = affine_min_gap(state.position, s.radius, s.box, strain, self.gamma0, s.reach)
+        row["affine_min_gap"] = gap if np.isfinite(gap) else NO_PAIR_GAP
+        row["absorbing"] = 1.0 if quiet else 0.0
+        self._write_frame(state, cycle)
+        self._append_row(row)
+        self._prev = state.unwrapped.copy()
+        self._prev_pairs = float(pairs_within(state.position, s.radius, s.box, strain, self.h_out))
+        self.last = row
+        return row
+
+    def _write_frame(self, state, cycle: float) -> None:
+        f = self._file
+        with guard_output(self.gsd_path):
+            f.write_chunk("configuration/step", np.array([state.step], np.uint64))
+            f.write_chunk("particles/N", np.array([state.n], np.uint32))
+            f.write_chunk("log/particles/unwrapped_position", np.ascontiguousarray(state.unwrapped, np.float64))
+            f.write_chunk("log/rheodem/time", np.array([state.time], np.float64))
+            f.write_chunk("log/rheodem/cycle", np.array([cycle], np.float64))
+            f.end_frame()
+            f.flush()
+        self.frames += 1
+
+    def _append_row(self, row: dict[str, float]) -> None:
+        line = ",".join(_fmt(row[k]) for k in ACTIVITY_COLUMNS) + "\n"
+        with guard_output(self.csv_path):
+            with self.csv_path.open("a") as fh:
+                fh.write(line)
+                fh.flush()
+                os.fsync(fh.fileno())
+        self.rows += 1
+
+    # ------------------------------------------------------------------ checkpoint
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        prev = self._prev if self._prev is not None else np.zeros((0, 3))
+        return {"prev": prev.copy(), "prev_pairs": np.asarray(self._prev_pairs)}
+
+    def restore(self, fields: dict[str, Any]) -> None:
+        if "prev" not in fields:
+            return
+        prev = np.asarray(fields["prev"], np.float64)
+        self._prev = prev.reshape(-1, 3) if prev.size else None
+        self._prev_pairs = float(fields["prev_pairs"])
+
+
+def _fmt(v: float) -> str:
+    if float(v).is_integer() and abs(v) < 1e15:
+        return str(int(v))
+    return repr(float(v))
