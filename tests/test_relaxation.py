@@ -95,3 +95,59 @@ def test_relaxation_and_collapse_with_the_exact_limit():
         relaxation(series[1], eta_inf=math.inf)
     c = TransientCollapse(fit_beta=False, eta_inf=2.0, n_bootstrap=0).compute(series, srs)
     assert c.alpha == pytest.approx(-1.0, abs=0.05) and c.collapsed
+
+
+def _law_tables(tmp_path=None):
+    """A synthetic law sweep: eta'(n) = 2 + 4 exp(-n / tau), tau = 3000 Sr^0.9 gamma0^-1 (x packing
+    noise), absorbing (eta' = 2 exactly) once the excess is below 1e-9, else capped at 2000 cycles."""
+    from rheodem.sweep.collect import CYCLE_ACTIVITY_COLUMNS, CycleTable
+
+    rng = np.random.default_rng(2)
+    cols: dict[str, list] = {k: [] for k in ("case", "kind", "flow", "strain_amplitude", "sr_repl", "system.seed", "n",
+                                             "eta_prime", "eta_star", *CYCLE_ACTIVITY_COLUMNS)}
+    rows = []
+    k = 0
+    for s in (1e-3, 3e-3, 1e-2):
+        for g in (0.1, 0.2):
+            for seed in (1, 2, 3):
+                tau = 3000 * s**0.9 * g**-1.0 * 10 ** rng.normal(0, 0.03)
+                n = np.arange(1, 2001)
+                e = 4.0 * np.exp(-n / tau)
+                stop = np.nonzero(e < 1e-9)[0]
+                last = int(stop[0]) + 1 if stop.size else 2000
+                eta = 2.0 + np.where(n >= last, 0.0, e)[:last] if stop.size else 2.0 + e
+                name = f"c{k}"
+                k += 1
+                for m, v in zip(n[:last], eta[:last]):
+                    for key, val in (("case", name), ("kind", "repulsive"), ("flow", "oscillatory"),
+                                     ("strain_amplitude", g), ("sr_repl", s), ("system.seed", seed), ("n", m),
+                                     ("eta_prime", v), ("eta_star", v)):
+                        cols[key].append(val)
+                    for c in CYCLE_ACTIVITY_COLUMNS:
+                        cols[c].append(float(v > 2.0) if c in ("active_fraction", "interacting_fraction") else 0.0)
+                rows.append({"case": name, "status": "finished", "flow": "oscillatory", "volume_fraction": 0.4,
+                             "stop_reason": "absorbing" if stop.size else "end"})
+    arrays = {key: np.array(v, dtype=object if key in ("case", "kind", "flow") else float) for key, v in cols.items()}
+    arrays["n"] = arrays["n"].astype(np.int64)
+    return rows, CycleTable(arrays)
+
+
+def test_law_from_sweep_tables_and_its_figures(tmp_path):
+    from rheodem.sweep.figure_relaxation import figure_relaxation_law, figure_viscosity_law
+    from rheodem.sweep.relaxation_study import fit_laws, relaxation_cases, viscosity_at_n
+
+    rows, cycles = _law_tables()
+    cases = relaxation_cases(rows, cycles)
+    assert len(cases) == 18 and {c.packing for c in cases} == {"seed 1", "seed 2", "seed 3"}
+    laws = fit_laws(cases, n_bootstrap=200)
+    d = laws["n_half"]
+    assert d["a"] == pytest.approx(0.9, abs=0.05) and d["b"] == pytest.approx(-1.0, abs=0.08)
+    assert d["strain_exponent_b_plus_1"] == pytest.approx(d["b"] + 1) and d["censored"] == 0
+    # the absorbing runs enter later n with their exact limit, capped ones end at the cap
+    v = viscosity_at_n(cases, (10, 3000))
+    fast = [r for r in v if r["sr"] == 1e-3 and r["gamma0"] == 0.2 and r["n"] == 3000][0]
+    assert fast["packings"] == 3 and fast["eta_star"] == pytest.approx(2.0, abs=1e-12)
+    slow = [r for r in v if r["sr"] == 1e-2 and r["gamma0"] == 0.1 and r["n"] == 3000][0]
+    assert slow["packings"] == 0 and slow["of"] == 3
+    assert figure_relaxation_law(rows, tmp_path / "a.png", cycles, n_bootstrap=50).stat().st_size > 10_000
+    assert figure_viscosity_law(rows, tmp_path / "b.png", cycles).stat().st_size > 10_000

@@ -76,6 +76,30 @@ def cpu_seconds(sweep_dirs: list[Path]) -> dict[str, float]:
     return out
 
 
+def _kept_cycles(n_max: int) -> np.ndarray:
+    """Every cycle to 200, then about 100 per decade, and the last: 1-based cycle numbers."""
+    head = np.arange(1, min(n_max, 200) + 1)
+    if n_max <= 200:
+        return head
+    tail = np.unique(np.round(np.geomspace(200, n_max, int(100 * np.log10(n_max / 200)) + 2)).astype(int))
+    return np.unique(np.concatenate([head, tail[tail > 200], [n_max]]))
+
+
+def _write_cycles(path: Path, cases, status: dict[str, Any]) -> None:
+    """The per-cycle series of every case (thinned past cycle 200: :func:`_kept_cycles`)."""
+    cols = ("active_fraction", "interacting_fraction", "interacting_pairs", "pairs_h_out_start", "msd", "absorbing")
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["case", "status", "packing", "gamma0", "sr_repl", "n", "gamma_tot", "eta_prime", "eta_star", *cols])
+        for c in sorted(cases, key=lambda c: (c.packing, c.gamma0, c.sr)):
+            for n in _kept_cycles(c.eta_prime.size):
+                k = n - 1
+                act = [c.activity.get(col) for col in cols]
+                w.writerow([c.case, status.get(c.case), c.packing, c.gamma0, c.sr, n, f"{4 * c.gamma0 * n:.6g}",
+                            f"{c.eta_prime[k]:.8g}", f"{c.eta_star[k]:.8g}",
+                            *("" if a is None or k >= a.size or not np.isfinite(a[k]) else f"{a[k]:.6g}" for a in act)])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("sweeps", nargs="+", type=Path)
@@ -102,19 +126,29 @@ def main() -> int:
                 per_case_cpu[oc.parent.name] = float(json.loads(oc.read_text()).get("cpu_seconds") or 0.0)
             except (OSError, ValueError):
                 pass
+    pre = fit_laws(cases, n_bootstrap=0).get("_n_half_law")  # for how far n / tau got
+
+    def reached(c) -> float:
+        return c.relaxation.cycles / float(pre.predict(c.sr, c.gamma0)) if pre is not None else float("nan")
+
     with (args.out / "law_cases.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["case", "status", "packing", "gamma0", "sr_repl", "stop_reason", "cycles", "eta_prime_1",
                     "n_half", "n_half_censored", "n_absorbing", "n_absorbing_is_bound", "gamma_half", "gamma_absorbing",
-                    "remaining_fraction", "cpu_seconds"])
+                    "remaining_fraction", "n_over_tau_reached", "cpu_seconds"])
         for c in sorted(cases, key=lambda c: (c.packing, c.gamma0, c.sr)):
             r = c.relaxation
             w.writerow([c.case, status.get(c.case), c.packing, c.gamma0, c.sr, c.stop_reason, r.cycles,
                         f"{c.eta_prime[0]:.6g}", f"{r.n_half_bound:.4g}", int(r.censored), f"{r.n_absorbing_bound:.0f}",
                         int(not math.isfinite(r.n_absorbing)), f"{4 * c.gamma0 * r.n_half_bound:.4g}",
-                        f"{4 * c.gamma0 * r.n_absorbing_bound:.4g}", f"{r.remaining:.3g}",
+                        f"{4 * c.gamma0 * r.n_absorbing_bound:.4g}", f"{r.remaining:.3g}", f"{reached(c):.3g}",
                         f"{per_case_cpu.get(c.case, float('nan')):.0f}"])
-    out: dict[str, Any] = {"cases": len(cases), "finished": sum(status.get(c.case) == "finished" for c in cases),
+    capped = [c for c in cases if c.stop_reason != "absorbing" and status.get(c.case) == "finished"]
+    out_capped = [{"packing": c.packing, "gamma0": c.gamma0, "sr": c.sr, "cycles": c.relaxation.cycles,
+                   "remaining": c.relaxation.remaining, "n_over_tau_reached": reached(c),
+                   "n_half_censored": c.relaxation.censored} for c in capped]
+    _write_cycles(args.out / "law_cycles.csv", cases, status)
+    out: dict[str, Any] = {"capped": out_capped, "cases": len(cases), "finished": sum(status.get(c.case) == "finished" for c in cases),
                            "cpu_hours": {k: v / 3600 for k, v in cpu.items()}}
     laws = {}
     for series in (None, "seeds", "file"):
@@ -170,6 +204,12 @@ def main() -> int:
 def _print(out: dict[str, Any], cases) -> None:
     print(f"cases: {out['cases']} ({out['finished']} finished); CPU hours: "
           + ", ".join(f"{k} {v:.2f}" for k, v in out["cpu_hours"].items()))
+    if out["capped"]:
+        print("\n| capped case | gamma0 | Sr_repl | cycles | f at the end | n / tau reached |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        for c in out["capped"]:
+            print(f"| {c['packing']} | {c['gamma0']:g} | {c['sr']:.3g} | {c['cycles']} | {c['remaining']:.3g} | "
+                  f"{c['n_over_tau_reached']:.3g} |")
     print("\n| series | tau | C [cycles] | a (Sr) 95 % CI | b (gamma0) 95 % CI | scatter (log10) | runs used | censored |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for key, d in out["laws"].items():

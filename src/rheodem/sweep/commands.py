@@ -20,7 +20,7 @@ from pathlib import Path
 __all__ = ["register", "sweep_main", "collect_main", "figure_main"]
 
 FIGURE_NAMES = ("viscosity", "budget", "gaps", "median-gap", "clusters", "viscosity-n", "slope-n", "transient",
-                "flow-curve")
+                "flow-curve", "relaxation-law", "viscosity-law")
 
 
 def register(subparsers) -> None:
@@ -63,14 +63,18 @@ def register(subparsers) -> None:
 
     f = subparsers.add_parser(
         "figure", help="the paper's figures (viscosity, budget, gaps, median-gap, clusters), the transient figures "
-                       "(viscosity-n, slope-n, transient) and flow curves (flow-curve) from sweeps",
+                       "(viscosity-n, slope-n, transient), the relaxation law (relaxation-law, viscosity-law) and flow "
+                       "curves (flow-curve) from sweeps",
         description="Draw a figure from sweep directories, results CSV files and cycle tables: viscosity "
                     "(Fig. 2), budget (Fig. 3), gaps (Fig. 4), median-gap (Fig. 5), clusters (hydrocluster snapshots at three "
                     "Sr_attr and the largest cluster of every adhesive OS case; sweep directories only); viscosity-n (Fig. 2 after n "
                     "cycles, two-regime fits), slope-n (fitted slope vs n), transient (eta*(n) and its collapse). "
                     "flow-curve: eta_r against the shear stress and the shear rate of steady (imposed rate) and "
                     "stress (imposed stress) cases on the same axes. "
-                    "viscosity-n, slope-n and transient need the per-cycle table: a sweep directory, a cycles.csv, or a results CSV "
+                    "relaxation-law (the relaxation of repulsive OS to its absorbing state as a law: n_1/2 and the "
+                    "absorbing cycle against Sr, the master curve against n/tau, the activity) and viscosity-law "
+                    "(|eta*| against Sr after n = 10 ... 2000 cycles, means and errors over packings): the law sweeps. "
+                    "viscosity-n, slope-n, transient, relaxation-law and viscosity-law need the per-cycle table: a sweep directory, a cycles.csv, or a results CSV "
                     "with its cycles table next to it (results.csv -> cycles.csv, NAME.csv -> NAME_cycles.csv).")
     f.add_argument("name", choices=FIGURE_NAMES, help="which figure")
     f.add_argument("sources", nargs="+", metavar="SOURCE", help="sweep directories or results CSV files")
@@ -202,6 +206,19 @@ def figure_main(args: argparse.Namespace) -> int:
 
             path = figure_clusters(args.sources, out, gamma0=args.gamma0, gap_threshold=args.gap_threshold)
             print(f"wrote {path}")
+            return 0
+        if args.name in ("relaxation-law", "viscosity-law"):  # the law sweeps (repulsive OS, exact limit)
+            from rheodem.sweep.figure_relaxation import figure_relaxation_law, figure_viscosity_law
+
+            rows, cycles = load_tables(args.sources)
+            fn = figure_relaxation_law if args.name == "relaxation-law" else figure_viscosity_law
+            kw = {}
+            if args.name == "viscosity-law" and args.cycle_numbers:
+                try:
+                    kw["ns"] = [int(v) for v in args.cycle_numbers.split(",") if v.strip()]
+                except ValueError:
+                    raise FigureError(f"--n: not a list of integers: {args.cycle_numbers!r}") from None
+            print(f"wrote {fn(rows, out, cycles, **kw)}")
             return 0
         if args.name in CYCLE_FIGURES:
             rows, cycles = load_tables(args.sources)
