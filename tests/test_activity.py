@@ -180,6 +180,9 @@ def test_record_against_frames_and_restart(tmp_path, scheme):
     times, pos = read_strobe(tmp_path / "whole")
     assert np.allclose(times / whole.schedule.unit_time, [0, 1, 2, 3], atol=1e-9)
     assert np.array_equal(pos[-1], end.unwrapped)
+    with gsd.fl.open(str(tmp_path / "whole" / "strobe.gsd"), "r") as f:  # the header travels with frame 0
+        head = json.loads(bytes(f.read_chunk(0, "log/rheodem/run_json")))
+    assert head["rheodem_version"] and head["seed"] == 5 and "sr_repl" in head["groups"]
     act = StroboscopicActivity(threshold=cfg["analysis"]["activity_threshold"]).compute(tmp_path / "whole")
     assert np.allclose(act.active_fraction, a["active_fraction"]) and np.allclose(act.msd, a["msd"])
     # a kill mid-cycle and a resume: the same record

@@ -432,6 +432,8 @@ class Simulation:
             self._prepare_fresh(store)
         header = {k: v for k, v in self.metadata("running").items() if k not in _VOLATILE_KEYS}
         self._header = json.dumps(header, default=_json_default)
+        if strobe is not None:
+            strobe.header = header
         self._traj = traj = TrajectoryWriter(self.run_dir / "trajectory.gsd", self.system.box, self.system.radius,
                                              self.system.species, header)
         try:

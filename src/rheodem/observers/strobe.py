@@ -4,7 +4,8 @@ the absorbing test are defined in :mod:`rheodem.analysis.activity`.
 
 ``strobe.gsd`` holds, per frame, only ``log/particles/unwrapped_position`` (float64, N x 3,
 [a]), ``log/rheodem/time`` and ``log/rheodem/cycle`` (and the step): 12 kB per cycle at
-N = 500, against ~70 kB for a trajectory frame. Both files are appended as the run goes,
+N = 500, against ~70 kB for a trajectory frame; the first frame also carries the run's
+header (``log/rheodem/run_json``: configuration, groups, version, seed), as the trajectory's. Both files are appended as the run goes,
 flushed (and the CSV fsynced) before each checkpoint, and cut back to the checkpoint on
 resume (:func:`rheodem.integrity.repair_csv`, :func:`~rheodem.integrity.repair_trajectory`);
 the positions of the last cycle start travel in the checkpoint, so a resumed run writes the
@@ -13,6 +14,7 @@ same rows as an uninterrupted one.
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -52,6 +54,8 @@ class StroboscopicRecorder:
         self._prev_pairs = NOT_RECORDED  # pairs inside h_out there
         #: The last row written (a dict of ACTIVITY_COLUMNS), or None.
         self.last: dict[str, float] | None = None
+        #: run.json without its volatile keys, stored with the first frame (set by the driver).
+        self.header: dict | None = None
 
     # ------------------------------------------------------------------ files
     def open(self, resume: bool = False) -> None:
@@ -133,6 +137,9 @@ class StroboscopicRecorder:
             f.write_chunk("log/particles/unwrapped_position", np.ascontiguousarray(state.unwrapped, np.float64))
             f.write_chunk("log/rheodem/time", np.array([state.time], np.float64))
             f.write_chunk("log/rheodem/cycle", np.array([cycle], np.float64))
+            if self.frames == 0 and self.header is not None:
+                text = json.dumps(self.header, default=str).encode()
+                f.write_chunk("log/rheodem/run_json", np.frombuffer(text, dtype=np.uint8).copy())
             f.end_frame()
             f.flush()
         self.frames += 1
