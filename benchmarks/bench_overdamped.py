@@ -70,7 +70,7 @@ def split_step(sim, st) -> dict:
     """Component timings [s] on the state: neighbours (one rebuild), geometry+coefficients,
     right-hand side, preconditioner, one CG iteration, finish."""
     from rheodem.integrators.overdamped import assembly as A, solver as O
-    from rheodem.neighbors import build_pairs
+    from rheodem.model.neighbors import build_pairs
 
     s = sim.system
     L = s.box

@@ -16,7 +16,7 @@ from pathlib import Path
 import gsd.hoomd
 import numpy as np
 
-from rheodem.box import Box
+from rheodem.model.box import Box
 
 CONTRIBUTIONS = ("stokes", "lubrication", "contact_normal", "contact_tangential", "repulsion", "attraction")
 STRESS_COLUMNS = (["step", "t", "strain", "strain_total", "rate", "sxx", "syy", "szz", "sxy", "sxz", "syz"]

@@ -83,7 +83,7 @@ def wait_for(predicate, timeout: float, what: str, proc: subprocess.Popen | None
 
 def checkpoint_step(run_dir: Path) -> int:
     """Step of the newest readable checkpoint (0 if none)."""
-    from rheodem.checkpoint import CheckpointStore
+    from rheodem.storage.checkpoint import CheckpointStore
 
     if not run_dir.exists():
         return 0

@@ -11,7 +11,7 @@ import pytest
 from analysis_helpers import random_packing
 from rheodem.analysis.clusters import Hydroclusters
 from rheodem.analysis.rundir import Snapshot
-from rheodem.box import Box
+from rheodem.model.box import Box
 
 L = 10.1
 

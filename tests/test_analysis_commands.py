@@ -12,7 +12,7 @@ import pytest
 from analysis_helpers import FrameSpec, RunSpec, os_stress_rows, random_packing, ss_stress_rows, write_run
 from rheodem.analysis.microstructure import adhesive_force_scale
 from rheodem.analysis.summary import analyze_run
-from rheodem.box import Box
+from rheodem.model.box import Box
 from rheodem.cli import main
 
 REQUIRED_OS = {"flow", "n_cycles", "eta_prime", "eta_prime_err", "eta_double_prime", "eta_double_prime_err",

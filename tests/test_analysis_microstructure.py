@@ -13,7 +13,7 @@ from rheodem.analysis.microstructure import (
     pairs_of, relative_shear_rate,
 )
 from rheodem.analysis.rundir import RunDir, Snapshot
-from rheodem.box import Box
+from rheodem.model.box import Box
 
 BOX = Box(10.0, 10.0, 10.0)
 STRAIN = 0.35  # LE offset 3.5

@@ -9,9 +9,9 @@ import os
 import numpy as np
 import pytest
 
-from rheodem.checkpoint import (CHECKPOINT_FILE, PREVIOUS_FILE, CheckpointError, CheckpointMissing, CheckpointStore,
+from rheodem.storage.checkpoint import (CHECKPOINT_FILE, PREVIOUS_FILE, CheckpointError, CheckpointMissing, CheckpointStore,
                                 canonical_config_json)
-from rheodem.safeio import OutputError
+from rheodem.storage.safeio import OutputError
 
 CFG = {"system": {"n_particles": 40, "seed": 1}, "flow": {"type": "steady", "shear_rate": 0.01}}
 OTHER = {"system": {"n_particles": 40, "seed": 2}, "flow": {"type": "steady", "shear_rate": 0.01}}
@@ -182,7 +182,7 @@ def test_both_generations_unusable_names_each_file_and_what_to_do(store, how):
 
 def test_array_checksums_catch_what_the_zip_does_not(store, monkeypatch):
     """A generation whose arrays do not match the manifest (consistent zip, wrong data)."""
-    import rheodem.checkpoint as ckmod
+    import rheodem.storage.checkpoint as ckmod
 
     for k in (1, 2):
         _save(store, k)
@@ -295,7 +295,7 @@ def test_bad_arrays_are_refused(store):
 
 # ---------------------------------------------------------------------- legacy files (State.save)
 def _legacy(path, cfg, step=700):
-    """A checkpoint as rheodem.state.State.save writes it (format version 1)."""
+    """A checkpoint as rheodem.model.state.State.save writes it (format version 1)."""
     arrays = {"step": np.asarray(step), "position": np.ones((4, 3)), "time": np.asarray(0.0),
               "meta_run_json": np.asarray(json.dumps({"config": cfg, "seed": 1}))}
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -15,7 +15,7 @@ import pytest
 
 from rheodem import Simulation, open_run
 from rheodem.config import ConfigError, resolve_config
-from rheodem.packing import AXIS_CONVENTIONS, read_configuration
+from rheodem.model.packing import AXIS_CONVENTIONS, read_configuration
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from rheodem.forces.lubrication import coefficient_table
-from rheodem.forces.pairs import N_STATS, pair_forces
-from rheodem.forces.stokes import stokes_drag
+from rheodem.model.forces.lubrication import coefficient_table
+from rheodem.model.forces.pairs import N_STATS, pair_forces
+from rheodem.model.forces.stokes import stokes_drag
 from rheodem.simulation import Simulation
-from rheodem.system import pair_parameters
+from rheodem.model.system import pair_parameters
 from engine_helpers import lubrication_approach_time, small_config
 
 
@@ -189,7 +189,7 @@ def test_trajectory_and_checkpoint_carry_the_run_metadata(tmp_path):
     assert meta["config"] == json.loads(json.dumps(cfg))
     assert meta["seed"] == cfg["system"]["seed"] and "stokes_number" in meta["groups"]
     assert meta["rheodem_version"]
-    from rheodem.checkpoint import CheckpointStore
+    from rheodem.storage.checkpoint import CheckpointStore
 
     ck = CheckpointStore(tmp_path / "r").load()
     assert json.loads(ck.meta["header"])["seed"] == cfg["system"]["seed"]

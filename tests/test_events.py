@@ -10,14 +10,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rheodem.box import Box
+from rheodem.model.box import Box
 from rheodem.config import resolve_config
 from rheodem.integrators.overdamped.assembly import (S_FREE, S_LUB, S_REP, pair_scratch, pair_status, prepare_step,
                                                      right_hand_side)
 from rheodem.integrators.overdamped.crossings import find_crossings as _crossings
-from rheodem.packing import Packing
+from rheodem.model.packing import Packing
 from rheodem.simulation import Simulation
-from rheodem.system import System
+from rheodem.model.system import System
 
 NO_STATUS = np.zeros(0, np.int8)
 
@@ -107,7 +107,7 @@ def test_crossing_fraction_and_weights():
     """theta from the gaps at the step start and end, linearly; weights 1 - theta on both
     particles of the pair; a pair flagged S_FREE is recorded as crossed but not corrected."""
     prm = resolve_config({})
-    from rheodem.system import pair_parameters
+    from rheodem.model.system import pair_parameters
 
     p = pair_parameters(prm)
     L = 20.0

@@ -9,7 +9,7 @@ import gsd.hoomd
 import numpy as np
 import pytest
 
-from rheodem.integrity import OutputDamageError, repair_csv, repair_outputs, repair_trajectory
+from rheodem.storage.integrity import OutputDamageError, repair_csv, repair_outputs, repair_trajectory
 
 COLS = ("step", "t", "strain", "sxy", "n_pairs")
 DT = 0.1

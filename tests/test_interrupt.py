@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from rheodem.interrupt import STOP_SIGNALS, StopSignals, exit_code, signal_number
+from rheodem.storage.interrupt import STOP_SIGNALS, StopSignals, exit_code, signal_number
 
 pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="POSIX signals")
 
@@ -20,7 +20,7 @@ pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="POSIX si
 # each, like a compiled chunk), the flag polled between them, a "checkpoint", then exit.
 DRIVER = textwrap.dedent("""
     import sys, time
-    from rheodem.interrupt import StopSignals, exit_code
+    from rheodem.storage.interrupt import StopSignals, exit_code
 
     def chunk(seconds):                     # no bytecode boundary for `seconds`
         t0 = time.perf_counter()

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rheodem.forces.lubrication import coefficient_table, lubrication_pair, resistance_scalars
+from rheodem.model.forces.lubrication import coefficient_table, lubrication_pair, resistance_scalars
 
 
 def test_resistance_scalars_check_values():

@@ -5,8 +5,8 @@ import itertools
 import numpy as np
 import pytest
 
-from rheodem.box import Box, minimum_image, wrap_positions
-from rheodem.neighbors import brute_force_pairs, build_pairs, find_pairs, list_is_stale
+from rheodem.model.box import Box, minimum_image, wrap_positions
+from rheodem.model.neighbors import brute_force_pairs, build_pairs, find_pairs, list_is_stale
 
 
 def _true_min_image(d, box, delta):

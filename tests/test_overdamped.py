@@ -6,15 +6,15 @@ import json
 import numpy as np
 import pytest
 
-from rheodem.forces.lubrication import coefficient_table
-from rheodem.forces.pairs import N_STATS, pair_forces
+from rheodem.model.forces.lubrication import coefficient_table
+from rheodem.model.forces.pairs import N_STATS, pair_forces
 from rheodem.integrators.overdamped.assembly import MODE_STICK, prepare_step, right_hand_side
 from rheodem.integrators.overdamped.solver import (N_GEO, active_pairs, block_preconditioner, pcg,
                                                    resistance_matvec)
-from rheodem.neighbors import build_pairs
-from rheodem.packing import random_packing
+from rheodem.model.neighbors import build_pairs
+from rheodem.model.packing import random_packing
 from rheodem.simulation import Simulation
-from rheodem.system import pair_parameters
+from rheodem.model.system import pair_parameters
 from engine_helpers import lubrication_approach_time, small_config
 
 NO_STATUS = np.zeros(0, np.int8)  # the kernels' "pairs interact within their cutoffs" mode

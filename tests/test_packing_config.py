@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from rheodem.config import ConfigError, load_config, resolve_config
-from rheodem.neighbors import brute_force_pairs
-from rheodem.packing import bidisperse_counts, random_packing, read_configuration
+from rheodem.model.neighbors import brute_force_pairs
+from rheodem.model.packing import bidisperse_counts, random_packing, read_configuration
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "configurations"
 

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from rheodem.box import Box
-from rheodem.forces.contact import contact_pair
-from rheodem.forces.lubrication import coefficient_table
-from rheodem.forces.pairs import N_STATS, P_REACH, pair_forces
-from rheodem.neighbors import build_pairs
-from rheodem.packing import random_packing
-from rheodem.system import pair_parameters
+from rheodem.model.box import Box
+from rheodem.model.forces.contact import contact_pair
+from rheodem.model.forces.lubrication import coefficient_table
+from rheodem.model.forces.pairs import N_STATS, P_REACH, pair_forces
+from rheodem.model.neighbors import build_pairs
+from rheodem.model.packing import random_packing
+from rheodem.model.system import pair_parameters
 from engine_helpers import small_config
 
 

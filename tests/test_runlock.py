@@ -16,13 +16,13 @@ import warnings
 
 import pytest
 
-from rheodem import runlock
-from rheodem.runlock import LOCK_FILE, RunLock, RunLockError, RunLockWarning, describe_activity, lock_status
-from rheodem.safeio import OutputError
+from rheodem.storage import runlock
+from rheodem.storage.runlock import LOCK_FILE, RunLock, RunLockError, RunLockWarning, describe_activity, lock_status
+from rheodem.storage.safeio import OutputError
 
 HOLDER = textwrap.dedent("""
     import sys, time
-    from rheodem.runlock import RunLock
+    from rheodem.storage.runlock import RunLock
     lock = RunLock(sys.argv[1], owner="test holder").acquire()
     print("held", flush=True)
     sys.stdin.read()          # hold until the parent closes our stdin
@@ -314,7 +314,7 @@ def test_read_only_directory_is_an_output_error(tmp_path, monkeypatch):
 
 
 def test_describe_activity_says_running_only_for_a_live_holder(tmp_path):
-    from rheodem.checkpoint import CheckpointStore
+    from rheodem.storage.checkpoint import CheckpointStore
     import numpy as np
 
     d = tmp_path / "run"

@@ -18,9 +18,9 @@ import uuid
 import numpy as np
 import pytest
 
-from rheodem.checkpoint import CheckpointStore
-from rheodem.runlock import RunLock
-from rheodem.safeio import (OutputError, atomic_write_bytes, atomic_write_text, check_writable, guard_output,
+from rheodem.storage.checkpoint import CheckpointStore
+from rheodem.storage.runlock import RunLock
+from rheodem.storage.safeio import (OutputError, atomic_write_bytes, atomic_write_text, check_writable, guard_output,
                             output_error)
 
 

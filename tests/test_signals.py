@@ -192,7 +192,7 @@ def test_a_run_whose_lock_is_taken_stops_without_writing_more(tmp_path):
     """Another process (here: another host whose heartbeat we pretend is fresh) takes the lock."""
     from engine_helpers import small_config
 
-    from rheodem.runlock import RunLockWarning
+    from rheodem.storage.runlock import RunLockWarning
     from rheodem.simulation import RunLockLost, Simulation
 
     cfg = small_config(flow={"shear_rate": 0.01, "strain": 0.02}, output={"checkpoint_interval": 1e-9})

@@ -14,7 +14,7 @@ import pytest
 
 from rheodem import Simulation, open_run
 from rheodem.config import ConfigError, resolve_config
-from rheodem.forces.pairs import N_STATS
+from rheodem.model.forces.pairs import N_STATS
 
 COMMON = {"contact": {"friction": 0.5}, "output": {"checkpoint_interval": 1e9, "frames_per_unit_strain": 0}}
 
@@ -68,8 +68,8 @@ def test_protocol_integrator_and_unit_rules(raw, key):
 
 def test_stress_units_scale_the_target_like_lfdem():
     """-s 4r of LF_DEM: sigma = 4 F_r / a^2; the segments carry the stress in code units."""
-    from rheodem.schedule import make_schedule
-    from rheodem.flow import Flow
+    from rheodem.protocol.schedule import make_schedule
+    from rheodem.protocol.flow import Flow
 
     cfg = resolve_config({"flow": {"type": "stress", "shear_stress": 4.0, "stress_units": "repulsion"},
                           "repulsion": {"force": 0.025}})
@@ -235,7 +235,7 @@ def test_reversal_and_sequence_analysis(tmp_path):
 
 
 def test_flow_curve_figure_draws_stress_and_rate_cases(tmp_path):
-    from rheodem.sweep.figures import figure_flow_curve, flow_curve_series
+    from rheodem.figures.sweep import figure_flow_curve, flow_curve_series
 
     rows = [{"case": "a", "sweep": "s", "status": "finished", "flow": "stress", "shear_stress": 0.1, "rate": 0.01,
              "rate_err": 0.001, "eta_r": 10.0, "eta_r_err": 0.5, "flow.shear_stress": 0.1},
@@ -254,7 +254,7 @@ def test_flow_curve_figure_draws_stress_and_rate_cases(tmp_path):
 
 
 def test_old_checkpoint_state_without_segment_fields_loads():
-    from rheodem.state import State
+    from rheodem.model.state import State
 
     arrays = {"step": np.asarray(3), "time": np.asarray(0.5), "position": np.zeros((2, 3)),
               "velocity": np.zeros((2, 3)), "omega": np.zeros((2, 3)), "unwrapped": np.zeros((2, 3)),

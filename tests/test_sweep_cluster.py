@@ -137,7 +137,7 @@ def _wait(predicate, timeout, what):
 
 
 def _gone(pid: int) -> bool:
-    from rheodem.runlock import _proc_stat
+    from rheodem.storage.runlock import _proc_stat
 
     try:
         os.kill(pid, 0)
@@ -204,8 +204,8 @@ def test_sigterm_with_a_task_that_cannot_stop_ends_the_worker_at_once(tmp_path, 
 
 def _running_cases(sweep_dir: Path, pids: set[int]) -> dict[int, tuple[str, int]]:
     """worker pid -> (case hash, checkpoint step) for cases running in those workers past a checkpoint."""
-    from rheodem.checkpoint import CheckpointStore
-    from rheodem.runlock import lock_status
+    from rheodem.storage.checkpoint import CheckpointStore
+    from rheodem.storage.runlock import lock_status
 
     out = {}
     cases = sweep_dir / "cases"
@@ -293,7 +293,7 @@ def test_sweep_survives_sigterm_and_sigkill_of_workers(tmp_path):
 
 HOLDER = """
 import sys
-from rheodem.runlock import RunLock
+from rheodem.storage.runlock import RunLock
 lock = RunLock(sys.argv[1], owner="another sweep").acquire()
 print("held", flush=True)
 sys.stdin.read()

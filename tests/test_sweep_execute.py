@@ -137,7 +137,7 @@ def test_progress_line_and_eta():
 # ---------------------------------------------------------------------- locks, stops, output failures
 HOLDER = """
 import sys
-from rheodem.runlock import RunLock
+from rheodem.storage.runlock import RunLock
 lock = RunLock(sys.argv[1], owner="another sweep").acquire()
 print("held", flush=True)
 sys.stdin.read()
@@ -195,7 +195,7 @@ def test_a_disk_full_failure_is_resumed_not_kept(tmp_path, spec, monkeypatch):
     import errno
 
     import rheodem.simulation as simmod
-    from rheodem.safeio import OutputError
+    from rheodem.storage.safeio import OutputError
 
     case = spec.cases[0]
     d = prepare_case(tmp_path / "sw", case, spec)
@@ -217,7 +217,7 @@ def test_a_disk_full_failure_is_resumed_not_kept(tmp_path, spec, monkeypatch):
 
 class _FakePlugin:
     def __init__(self):
-        from rheodem.interrupt import StopSignals
+        from rheodem.storage.interrupt import StopSignals
 
         self.stop = StopSignals(install=False)
         self.calls = []

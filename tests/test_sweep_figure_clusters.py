@@ -12,8 +12,8 @@ from rheodem.analysis.clusters import Hydroclusters
 from rheodem.analysis.rundir import RunDir
 from rheodem.cli import main
 from rheodem.sweep.execute import prepare_case, run_case
-from rheodem.sweep.figure_clusters import cluster_cases, figure_clusters
-from rheodem.sweep.figures import FigureError
+from rheodem.figures.clusters import cluster_cases, figure_clusters
+from rheodem.figures.sweep import FigureError
 from rheodem.sweep.spec import expand
 
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -11,7 +11,7 @@ from scipy import stats
 
 from rheodem.cli import main
 from rheodem.sweep.collect import CycleTable, write_cycle_tables, write_tables
-from rheodem.sweep.figures import (CYCLE_FIGURES, FIGURES, FigureError, case_cycle_series, case_kind,
+from rheodem.figures.sweep import (CYCLE_FIGURES, FIGURES, FigureError, case_cycle_series, case_kind,
                                    fit_power_law, relative_rate, series_key, slopes_vs_cycles, transient_collapses,
                                    viscosity_at_cycles, viscosity_series)
 

@@ -45,7 +45,7 @@ class RunResults(RunDir):
 
     def info(self) -> dict[str, Any]:
         """What ``rheodem info --json`` prints."""
-        from rheodem.commands.info import describe
+        from rheodem.cli.info import describe
 
         return describe(self.path)
 

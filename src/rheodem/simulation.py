@@ -4,13 +4,13 @@ A :class:`Simulation` owns the run: its state, its integrator (a plug-in behind
 :class:`rheodem.integrators.base.Integrator`), the outputs, checkpoints, progress and the
 decision to stop. Order of one run (:meth:`Simulation.run`):
 
-1. check that the run directory is writable and take its lock (:mod:`rheodem.runlock`:
+1. check that the run directory is writable and take its lock (:mod:`rheodem.storage.runlock`:
    refused while a live process holds it, taken over when its holder is gone); a fresh
    run builds the initial state (packing, affine velocities, zero spins, Verlet list) and
    calls ``integrator.start`` (the t = 0 sample), writes the first frame and a checkpoint;
    a resumed run, before any work, loads the newest usable checkpoint generation
-   (:mod:`rheodem.checkpoint`) and cuts the appended outputs back to it
-   (:func:`rheodem.integrity.repair_outputs`), refusing damage before it with a message
+   (:mod:`rheodem.storage.checkpoint`) and cuts the appended outputs back to it
+   (:func:`rheodem.storage.integrity.repair_outputs`), refusing damage before it with a message
    naming the file and what to do; then ``run.json``;
 2. repeat until the end: the next stop is the earliest of the end (of the current segment),
    the next frame and (when ``until_steady``) the next cycle or unit of strain;
@@ -29,14 +29,14 @@ decision to stop. Order of one run (:meth:`Simulation.run`):
    step and time of an interruption), lock released.
 
 Output that cannot be written (disk full, read-only, permissions) raises
-:class:`rheodem.safeio.OutputError` naming the file; ``run.json`` then says ``"failed"``
+:class:`rheodem.storage.safeio.OutputError` naming the file; ``run.json`` then says ``"failed"``
 with ``"resumable": true`` (when it can still be written) and the run resumes from its last
 checkpoint. A lock taken over by another process (:class:`RunLockLost`) stops the run
 without writing anything more.
 
 The driver has no branch on the kind of integrator: times come from the
-:class:`~rheodem.schedule.Schedule` (rounded by ``Integrator.quantize``), state from
-:class:`~rheodem.state.State`, and everything scheme-specific from the integrator.
+:class:`~rheodem.protocol.schedule.Schedule` (rounded by ``Integrator.quantize``), state from
+:class:`~rheodem.model.state.State`, and everything scheme-specific from the integrator.
 """
 
 from __future__ import annotations
@@ -53,23 +53,23 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from rheodem import __version__
-from rheodem.checkpoint import CheckpointError, CheckpointMissing, CheckpointStore, canonical_config_json
+from rheodem.storage.checkpoint import CheckpointError, CheckpointMissing, CheckpointStore, canonical_config_json
 from rheodem.config import load_config, resolve_config
 from rheodem.errors import SimulationError
-from rheodem.flow import Flow
-from rheodem.groups import derived_groups, json_safe, regime_warnings
+from rheodem.protocol.flow import Flow
+from rheodem.protocol.groups import derived_groups, json_safe, regime_warnings
 from rheodem.integrators import integrator_class
-from rheodem.integrity import OutputDamageError, repair_outputs
+from rheodem.storage.integrity import OutputDamageError, repair_outputs
 from rheodem.observers.progress import ProgressPrinter, ProgressReport, ProgressTimer
 from rheodem.observers.steady import SteadyStateMonitor
 from rheodem.observers.stress_log import TENSOR_COLUMNS, StressLog
 from rheodem.observers.trajectory import TrajectoryWriter
-from rheodem.runlock import RunLock
-from rheodem.safeio import OutputError, atomic_write_text, check_writable
-from rheodem.schedule import TIME_EPS, Schedule, make_schedule
-from rheodem.state import State
-from rheodem.packing import describe_axes
-from rheodem.system import System, configuration_axes
+from rheodem.storage.runlock import RunLock
+from rheodem.storage.safeio import OutputError, atomic_write_text, check_writable
+from rheodem.protocol.schedule import TIME_EPS, Schedule, make_schedule
+from rheodem.model.state import State
+from rheodem.model.packing import describe_axes
+from rheodem.model.system import System, configuration_axes
 
 __all__ = ["Simulation", "SimulationError", "RunLockLost", "run_config_file"]
 
@@ -338,11 +338,11 @@ class Simulation:
                 every chunk (in addition to the terminal display unless ``quiet``).
             stop: polled after every chunk; a non-None return (the reason) checkpoints and
                 ends the run with status ``"interrupted"``. A
-                :class:`rheodem.interrupt.StopSignals` (what ``rheodem run`` passes) also
+                :class:`rheodem.storage.interrupt.StopSignals` (what ``rheodem run`` passes) also
                 gives the signal, recorded in run.json's ``stop``.
             stop_at_step: stop (checkpointed, status ``"stopped"``) once this many steps are
                 done, as a kill followed by ``--resume`` would; used to test exact restarts.
-            lock: the run directory's :class:`~rheodem.runlock.RunLock`, already held by the
+            lock: the run directory's :class:`~rheodem.storage.runlock.RunLock`, already held by the
                 caller (``rheodem run`` takes it before checking the directory); default: the
                 run takes (and releases) it itself. It is re-entrant per thread, so a caller
                 holding it in this thread (a sweep case) need not pass it.
@@ -350,7 +350,7 @@ class Simulation:
         After the call :attr:`status` is ``"finished"``, ``"interrupted"`` or ``"stopped"``.
 
         Raises:
-            rheodem.runlock.RunLockError: a live process holds the directory's lock (nothing done).
+            rheodem.storage.runlock.RunLockError: a live process holds the directory's lock (nothing done).
             OutputError: an output cannot be written (the directory at the start, or a file
                 later: the run is left resumable from its last checkpoint).
             SimulationError: the run cannot start or resume (the message says which file
@@ -460,7 +460,7 @@ class Simulation:
             except FileNotFoundError:
                 pass
             except OSError as exc:
-                from rheodem.safeio import output_error
+                from rheodem.storage.safeio import output_error
 
                 raise (output_error(exc, path) or exc) from None
 
@@ -513,7 +513,7 @@ class Simulation:
             return
         ours = lock.heartbeat() if heartbeat else (not lock.lost and _holds_token(lock))
         if not ours:
-            from rheodem.runlock import lock_status
+            from rheodem.storage.runlock import lock_status
 
             st = lock_status(self.run_dir)
             who = f"taken over by {st.describe()}" if st.held else "removed"

@@ -14,7 +14,7 @@ Modules (imported lazily, so ``from rheodem.analysis import X`` loads only what 
 - :mod:`~rheodem.analysis.transient` -- :func:`relaxation` of eta*(n), :class:`TransientCollapse`
   (master curve of n Sr^alpha gamma0^beta).
 - :mod:`~rheodem.analysis.regimes` -- :class:`TwoRegimeFit` (power law below Sr_crit, plateau above).
-- :mod:`~rheodem.analysis.commands` -- ``rheodem analyze`` and ``rheodem report``.
+- :mod:`~rheodem.cli.analyze` -- ``rheodem analyze`` and ``rheodem report``.
 
 Each compute object takes its settings in the constructor; ``compute(...)`` returns
 ``self``; results are properties that raise ``AttributeError`` before ``compute``.

@@ -1,7 +1,7 @@
 """Hydroclusters: particles linked by small surface gaps, with Lees–Edwards percolation.
 
 Two particles are adjacent when their surface gap is below ``gap_threshold``
-(Lees–Edwards minimum image, :func:`rheodem.neighbors.find_pairs`). Clusters follow
+(Lees–Edwards minimum image, :func:`rheodem.model.neighbors.find_pairs`). Clusters follow
 DBSCAN on that pair graph: a particle with at least ``min_neighbors`` adjacent
 particles is a core point; connected core points form a cluster, and a non-core
 particle adjacent to a core joins the cluster of its first such core; everything

@@ -3,7 +3,7 @@
 Conventions (MODEL.md): pair vector ``r = r_j - r_i`` under the Lees–Edwards
 minimum image, surface gap ``h = |r| - a_i - a_j`` (negative on overlap), harmonic
 mean radius ``abar = 2 a_i a_j / (a_i + a_j)``. Lengths in units of the small radius
-a. Pairs come from :func:`rheodem.neighbors.find_pairs`; each compute accepts
+a. Pairs come from :func:`rheodem.model.neighbors.find_pairs`; each compute accepts
 precomputed :class:`Pairs` (``pairs=``) so that one pair search per frame serves all
 measures (pairs found with a larger gap cutoff are filtered down).
 
@@ -27,7 +27,7 @@ import numpy as np
 from rheodem.analysis.base import Compute, computed_property
 from rheodem.analysis.rundir import Snapshot
 from rheodem.analysis.statistics import BlockAverage, block_average
-from rheodem.neighbors import find_pairs
+from rheodem.model.neighbors import find_pairs
 
 __all__ = [
     "Pairs", "pairs_of", "GapDistribution", "Fabric", "ContactStatistics", "MeanSquareDisplacement",

@@ -7,7 +7,7 @@ frame 0, as in the HOOMD schema).
 
 Positions returned by :meth:`RunDir.snapshot` are in the rheodem frame: the GSD
 ``log/particles/position64`` (centred tilted cell) plus L/2, which is a Lees–Edwards
-image of the simulation positions, so :func:`rheodem.neighbors.find_pairs` can be
+image of the simulation positions, so :func:`rheodem.model.neighbors.find_pairs` can be
 used on them directly with the frame's strain.
 """
 
@@ -21,7 +21,7 @@ from typing import Iterator
 
 import numpy as np
 
-from rheodem.box import Box
+from rheodem.model.box import Box
 
 __all__ = ["RunDirError", "Snapshot", "RunDir", "CONTRIBUTIONS"]
 

@@ -184,7 +184,7 @@ def run_fit(
     outdir.mkdir(parents=True, exist_ok=True)
     files_out = {"summary": str(outdir / "fit.json"), "plateaus": str(outdir / "plateaus.csv")}
     if figures:
-        from rheodem.experiment import plots
+        from rheodem.figures import experiment as plots
 
         files_out["time_sweeps"] = str(plots.plot_time_sweeps(rel, plats, outdir / "time_sweeps.png"))
         files_out["master_curve"] = str(plots.plot_master_curve(
@@ -276,7 +276,7 @@ def run_overlay(
                                                           exp.max_rate[exp.use & np.isfinite(exp.eta_star_r)])]
     files_out = {"summary": str(outdir / "overlay.json"), "points": str(outdir / "overlay_points.csv")}
     if figures:
-        from rheodem.experiment import plots
+        from rheodem.figures import experiment as plots
 
         files_out["overlay"] = str(plots.plot_overlay(ov, outdir / "overlay.png"))
     summary["files"] = files_out

@@ -19,12 +19,12 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from rheodem.box import wrap_offset, wrap_positions
-from rheodem.flow import rate_at, strain_at
-from rheodem.forces.pairs import N_STATS, pair_forces
-from rheodem.forces.stokes import stokes_drag
+from rheodem.model.box import wrap_offset, wrap_positions
+from rheodem.protocol.flow import rate_at, strain_at
+from rheodem.model.forces.pairs import N_STATS, pair_forces
+from rheodem.model.forces.stokes import stokes_drag
 from rheodem.integrators.samples import sample_row
-from rheodem.neighbors import build_pairs, list_is_stale, transfer_history
+from rheodem.model.neighbors import build_pairs, list_is_stale, transfer_history
 
 
 @nb.njit(cache=True)

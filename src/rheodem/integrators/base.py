@@ -5,7 +5,7 @@ progress, frames and stopping. An integrator owns its scheme, step control and s
 and implements this small interface, so the driver has no branch on the kind of
 integrator:
 
-- :meth:`Integrator.quantize` -- round the run's :class:`~rheodem.schedule.Schedule` to
+- :meth:`Integrator.quantize` -- round the run's :class:`~rheodem.protocol.schedule.Schedule` to
   what the scheme can hit exactly (a fixed-step scheme puts every time on its step grid);
 - :meth:`Integrator.start` -- the t = 0 evaluation of a fresh run: initial velocities and
   the t = 0 stress sample;
@@ -19,7 +19,7 @@ integrator:
   (imposed stress over a given strain) ``t_stop`` of :meth:`advance` and the sample grid are
   accumulated strains (``State.strain_total``), not times;
 - :meth:`Integrator.checkpoint` / :meth:`Integrator.restore` -- its own fields (beyond
-  :class:`~rheodem.state.State`), so that a restart continues bit for bit;
+  :class:`~rheodem.model.state.State`), so that a restart continues bit for bit;
 - :meth:`Integrator.warnings` -- its stability warnings; :meth:`Integrator.metadata` --
   what it reports in run.json (its settings and work counters).
 """
@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.flow import Flow
-from rheodem.schedule import Schedule
-from rheodem.state import State
-from rheodem.system import System
+from rheodem.protocol.flow import Flow
+from rheodem.protocol.schedule import Schedule
+from rheodem.model.state import State
+from rheodem.model.system import System
 
 
 class Integrator(ABC):
@@ -72,7 +72,7 @@ class Integrator(ABC):
 
     def begin_segment(self, state: State) -> np.ndarray:
         """Start the protocol segment ``state.segment`` at the state's time (the driver placed
-        it with :meth:`rheodem.schedule.Schedule.enter_segment`); returns its first sample
+        it with :meth:`rheodem.protocol.schedule.Schedule.enter_segment`); returns its first sample
         row(s). Only integrators that follow segmented protocols implement it."""
         raise NotImplementedError(f"the {self.kind} integrator follows steady and oscillatory shear only")
 

@@ -13,12 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.forces.pairs import N_STATS
+from rheodem.model.forces.pairs import N_STATS
 from rheodem.integrators._inertial_kernels import advance_inertial, evaluate
 from rheodem.integrators.base import Integrator
 from rheodem.integrators.samples import N_SAMPLE_COLS, sample_row
-from rheodem.schedule import Schedule
-from rheodem.state import State
+from rheodem.protocol.schedule import Schedule
+from rheodem.model.state import State
 
 
 def step_grid(cfg: dict[str, Any], schedule: Schedule) -> tuple[float, int, int, int]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from rheodem.forces.pairs import N_STATS
+from rheodem.model.forces.pairs import N_STATS
 
 #: Columns of the head of a stress sample row.
 SAMPLE_HEAD = ("step", "t", "strain", "strain_total", "rate")

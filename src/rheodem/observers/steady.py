@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from rheodem.integrators.samples import N_HEAD
-from rheodem.schedule import Schedule
+from rheodem.protocol.schedule import Schedule
 
 
 def shear_stress(rows: np.ndarray) -> np.ndarray:

@@ -3,10 +3,10 @@
 Rows are appended chunk by chunk, flushed and fsynced before the checkpoint that
 follows them, so every row before a checkpoint is on disk. A kill, a crash or a full
 disk can leave a cut-off or garbage tail after the last checkpoint; on resume
-:func:`rheodem.integrity.repair_outputs` cuts the files back to the checkpoint (and
+:func:`rheodem.storage.integrity.repair_outputs` cuts the files back to the checkpoint (and
 refuses damage before it) before :meth:`StressLog.open` appends to them again.
 Write failures (disk full, read-only, permissions) raise
-:class:`rheodem.safeio.OutputError` naming the file. See docs/OUTPUTS.md for the columns.
+:class:`rheodem.storage.safeio.OutputError` naming the file. See docs/OUTPUTS.md for the columns.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rheodem.forces.pairs import CONTRIBUTIONS
+from rheodem.model.forces.pairs import CONTRIBUTIONS
 from rheodem.integrators.samples import N_HEAD
-from rheodem.safeio import atomic_write_text, guard_output
+from rheodem.storage.safeio import atomic_write_text, guard_output
 
 COMPONENTS = ("xx", "xy", "xz", "yx", "yy", "yz", "zx", "zy", "zz")
 STAT_COLUMNS = ("n_pairs", "n_contacts", "n_frictional", "mean_overlap", "max_overlap")
@@ -68,7 +68,7 @@ class StressLog:
 
     def open(self, resume: bool = False, rows: int = 0) -> None:
         """Fresh run (``resume=False``): create both files with their headers. Resume: the
-        files were repaired up to the checkpoint (:func:`rheodem.integrity.repair_outputs`)
+        files were repaired up to the checkpoint (:func:`rheodem.storage.integrity.repair_outputs`)
         and hold ``rows`` data rows each; new rows are appended after them (nothing is cut).
 
         Raises:

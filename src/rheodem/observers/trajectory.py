@@ -3,9 +3,9 @@
 See docs/OUTPUTS.md for the frame contents. Frames are appended and flushed as they
 are written (GSD indexes a frame only once it is complete, so a kill or a full disk
 leaves at most an unindexed partial frame). On resume the file has already been cut
-back to the checkpoint by :func:`rheodem.integrity.repair_outputs`; :meth:`open` then
+back to the checkpoint by :func:`rheodem.storage.integrity.repair_outputs`; :meth:`open` then
 appends to it (``"r+"``), without copying it. Write failures (disk full, read-only)
-raise :class:`rheodem.safeio.OutputError` naming the file.
+raise :class:`rheodem.storage.safeio.OutputError` naming the file.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from pathlib import Path
 import gsd.hoomd
 import numpy as np
 
-from rheodem.box import Box
-from rheodem.safeio import guard_output
+from rheodem.model.box import Box
+from rheodem.storage.safeio import guard_output
 
 
 class TrajectoryWriter:

@@ -3,8 +3,8 @@
 - :mod:`rheodem.sweep.spec` -- sweep files (``base``, ``[grid]``, ``[zip]``), expansion, case hashes;
 - :mod:`rheodem.sweep.execute` -- running the cases (skip / resume / record failures) on dask;
 - :mod:`rheodem.sweep.collect` -- one table row per case (``results.csv``, ``results.parquet``);
-- :mod:`rheodem.sweep.figures` -- the paper's Figs. 2-5 from collected sweeps;
-- :mod:`rheodem.sweep.commands` -- ``rheodem sweep``, ``rheodem collect``, ``rheodem figure``.
+- :mod:`rheodem.figures.sweep` -- the paper's Figs. 2-5 from collected sweeps;
+- :mod:`rheodem.cli.sweep` -- ``rheodem sweep``, ``rheodem collect``, ``rheodem figure``.
 
 dask, distributed and pyarrow are imported only where needed (``pip install 'rheodem[sweep]'``).
 """

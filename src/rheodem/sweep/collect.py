@@ -212,7 +212,7 @@ def _groups(case_dir: Path, config: dict[str, Any] | None) -> dict[str, Any]:
         return {k: _number(v) for k, v in meta["groups"].items()}
     if config is None:
         return {}
-    from rheodem.groups import derived_groups
+    from rheodem.protocol.groups import derived_groups
 
     try:
         return derived_groups(config)
@@ -409,7 +409,7 @@ class CycleTable:
     @classmethod
     def from_cases(cls, blocks: list[tuple[dict[str, Any], dict[str, Any], dict]]) -> "CycleTable":
         """Assemble the table from (result row, swept params, {flow, config, cycles}) per case."""
-        from rheodem.sweep.figures import case_kind
+        from rheodem.figures.sweep import case_kind
 
         counts = np.array([b[2]["cycles"]["n"].size for b in blocks], dtype=np.int64)
         params: list[str] = []

@@ -29,7 +29,7 @@ after setting ``NUMBA_NUM_THREADS=1`` unless the worker's environment sets it.
 
 Faults (see :mod:`rheodem.sweep.worker_signals` for what dask does):
 
-- :func:`run_case` holds the case's :class:`rheodem.runlock.RunLock` while it works, so
+- :func:`run_case` holds the case's :class:`rheodem.storage.runlock.RunLock` while it works, so
   no two processes ever write one case directory; a lock left by a killed worker is
   taken over (this host: at once; another host: when its heartbeat is stale).
 - A worker that gets SIGTERM/SIGINT/SIGHUP (or is shut down) asks its running cases to
@@ -40,7 +40,7 @@ Faults (see :mod:`rheodem.sweep.worker_signals` for what dask does):
   workers (up to ``allowed-failures``), which resume from the last periodic checkpoint.
 - An ``"interrupted"`` outcome that reaches the client is submitted again (up to
   ``max_attempts``); a ``"busy"`` one (the lock was held by a live process) waits
-  until :func:`rheodem.runlock.lock_status` says the holder is gone.
+  until :func:`rheodem.storage.runlock.lock_status` says the holder is gone.
 """
 
 from __future__ import annotations
@@ -57,9 +57,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import IO, Any, Callable
 
-from rheodem.checkpoint import CHECKPOINT_FILES, CheckpointStore
-from rheodem.runlock import RunLock, RunLockError, lock_status
-from rheodem.safeio import OutputError, output_error
+from rheodem.storage.checkpoint import CHECKPOINT_FILES, CheckpointStore
+from rheodem.storage.runlock import RunLock, RunLockError, lock_status
+from rheodem.storage.safeio import OutputError, output_error
 from rheodem.sweep.spec import Case, SweepError, SweepSpec, canonical_json
 
 __all__ = ["CASE_FILE", "OUTCOME_FILE", "STATUS_FILE", "RUN_FILES", "SweepResult", "SweepProgress",

@@ -22,7 +22,7 @@ process's main thread):
 So :class:`CaseStopPlugin` (registered by :func:`rheodem.sweep.execute.run_sweep`):
 
 1. ``setup`` runs in the worker's main thread (nanny-spawned processes and
-   ``dask worker --no-nanny``) and installs :class:`rheodem.interrupt.StopSignals`
+   ``dask worker --no-nanny``) and installs :class:`rheodem.storage.interrupt.StopSignals`
    for SIGTERM, SIGINT and SIGHUP. (In-process clusters run ``setup`` in another
    thread: no handlers, only the shutdown path below.)
 2. On the first signal the flag is set: each running case (``run_case`` passes the
@@ -53,7 +53,7 @@ from typing import Any
 
 from distributed import WorkerPlugin
 
-from rheodem.interrupt import STOP_SIGNALS, StopSignals
+from rheodem.storage.interrupt import STOP_SIGNALS, StopSignals
 
 __all__ = ["PLUGIN_NAME", "GRACE", "CaseStopPlugin", "plugin_of_current_worker"]
 
@@ -70,7 +70,7 @@ class CaseStopPlugin(WorkerPlugin):
         signals: signal names handled (default SIGTERM, SIGINT, SIGHUP).
 
     Attributes (on the worker):
-        stop: the :class:`~rheodem.interrupt.StopSignals` flag, polled by the cases.
+        stop: the :class:`~rheodem.storage.interrupt.StopSignals` flag, polled by the cases.
         active, cooperative: cases running now, and how many of them can stop.
     """
 

@@ -19,15 +19,15 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from rheodem.box import minimum_image
-from rheodem.forces.attraction import attraction_magnitude
-from rheodem.forces.contact import slip_velocity
-from rheodem.forces.lubrication import lubrication_resistances
-from rheodem.forces.pairs import (ATTRACTION, CONTACT_NORMAL, CONTACT_TANGENTIAL, LUBRICATION, REPULSION,
+from rheodem.model.box import minimum_image
+from rheodem.model.forces.attraction import attraction_magnitude
+from rheodem.model.forces.contact import slip_velocity
+from rheodem.model.forces.lubrication import lubrication_resistances
+from rheodem.model.forces.pairs import (ATTRACTION, CONTACT_NORMAL, CONTACT_TANGENTIAL, LUBRICATION, REPULSION,
                                   P_ATT_CUT, P_EPS, P_F_CL, P_F_R, P_FRICTIONAL, P_GAMMA_N, P_H_IN, P_H_OUT,
                                   P_HAMAKER, P_KAPPA, P_KN, P_KT, P_MU_C, P_REACH, P_REP_CUT,
                                   outer_add, sym_outer_add)
-from rheodem.forces.repulsion import repulsion_magnitude
+from rheodem.model.forces.repulsion import repulsion_magnitude
 from rheodem.integrators.overdamped.solver import (G_ACTIVE, G_AI, G_AJ, G_D, G_H, G_K, G_KNDT, G_KTDT, G_NX,
                                                    G_NY, G_NZ, G_XA, G_YA, G_YBII, G_YBJI, G_YCII, G_YCIJ,
                                                    G_YCJJ, N_GEO, pair_linear)

@@ -15,8 +15,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from rheodem.box import minimum_image
-from rheodem.forces.pairs import P_ATT_CUT, P_F_R, P_H_OUT, P_HAMAKER, P_REP_CUT
+from rheodem.model.box import minimum_image
+from rheodem.model.forces.pairs import P_ATT_CUT, P_F_R, P_H_OUT, P_HAMAKER, P_REP_CUT
 from rheodem.integrators.overdamped.assembly import S_ALL, S_ATT, S_FREE, S_LUB, S_REP
 from rheodem.integrators.overdamped.solver import G_ACTIVE, G_H, G_NX, G_XA
 from rheodem.kernels import FASTMATH

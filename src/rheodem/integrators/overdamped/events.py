@@ -49,9 +49,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from rheodem.box import wrap_offset, wrap_positions_shifts
-from rheodem.flow import rate_at, strain_at
-from rheodem.forces.pairs import N_STATS, P_H_IN
+from rheodem.model.box import wrap_offset, wrap_positions_shifts
+from rheodem.protocol.flow import rate_at, strain_at
+from rheodem.model.forces.pairs import N_STATS, P_H_IN
 from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_FREE, coulomb_switch, finish_step,
                                                      pair_scratch, pair_status, prepare_step, right_hand_side)
 from rheodem.integrators.overdamped.crossings import (crossing_weights, find_crossings, gap_error, list_gaps,
@@ -62,7 +62,7 @@ from rheodem.integrators.overdamped.control import (C_DT_MAX, C_DT_MIN, C_GAP, C
                                                     radius_range)
 from rheodem.integrators.overdamped.solver import active_pairs, factor_blocks, pcg_factored
 from rheodem.integrators.samples import sample_row
-from rheodem.neighbors import build_pairs, list_is_stale, transfer_history
+from rheodem.model.neighbors import build_pairs, list_is_stale, transfer_history
 
 # step-size controller: safety factor, largest growth and shrink per step
 SAFETY, GROW_MAX, SHRINK_MIN = 0.9, 2.0, 0.2

@@ -20,7 +20,7 @@ This is the scheme of rheodem 0.1 (``scheme = "heun"`` or ``"euler"``), unchange
 step control, warm starts and order of operations, with the loop entered at the solve, so
 that the state between calls holds the solved velocities at its own time.
 
-Segments (:mod:`rheodem.schedule`): samples, frames and the end are counted on the current
+Segments (:mod:`rheodem.protocol.schedule`): samples, frames and the end are counted on the current
 segment's clock from its start ``c0`` (``seg``), time or -- for a strain-limited segment under
 imposed stress -- the accumulated strain; the end of a segment gets a sample-only solve as the
 end of the run does, the next segment starts with an ``initial`` solve.
@@ -48,9 +48,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from rheodem.box import wrap_offset, wrap_positions, wrap_positions_shifts
-from rheodem.flow import F_AMP, F_CODE, STRESS, rate_at, strain_at
-from rheodem.forces.pairs import N_STATS
+from rheodem.model.box import wrap_offset, wrap_positions, wrap_positions_shifts
+from rheodem.protocol.flow import F_AMP, F_CODE, STRESS, rate_at, strain_at
+from rheodem.model.forces.pairs import N_STATS
 from rheodem.integrators.overdamped.assembly import (coulomb_switch, finish_step, pair_scratch, prepare_step,
                                                      right_hand_side)
 from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, C_GAP, C_HEUN, C_MAXITER, C_RTOL,
@@ -60,7 +60,7 @@ from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, 
 from rheodem.integrators.overdamped.imposed_stress import stress_controlled_solve
 from rheodem.integrators.overdamped.solver import active_pairs, block_preconditioner, pcg
 from rheodem.integrators.samples import sample_row
-from rheodem.neighbors import build_pairs, list_is_stale, transfer_history
+from rheodem.model.neighbors import build_pairs, list_is_stale, transfer_history
 
 #: Landing on a sample strain: largest relative difference between the step the solve used
 #: and the step that reaches the strain (a few times the CG tolerance, see LAND_TOL_CG).

@@ -8,7 +8,7 @@ every solve, one of three position updates (``[integrator] scheme``):
 - ``"heun"``, ``"euler"`` (:mod:`.heun`): rheodem 0.1's displacement-bounded steps; Euler
   also under imposed shear stress (the rate solved at every step, :mod:`.heun`).
 
-Stress, reversal and sequence flows run segment by segment (:mod:`rheodem.schedule`): the
+Stress, reversal and sequence flows run segment by segment (:mod:`rheodem.protocol.schedule`): the
 driver enters each segment (:meth:`OverdampedIntegrator.begin_segment`) where the previous one
 ended; the kernel follows the segment's flow vector and clock.
 
@@ -31,8 +31,8 @@ from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, 
                                                     W_RESOLVES, W_SOLVES, W_STEPS, W_VIOL)
 from rheodem.integrators.overdamped.heun import advance_heun
 from rheodem.integrators.samples import N_SAMPLE_COLS
-from rheodem.schedule import CLOCK_STRAIN, Segment
-from rheodem.state import State
+from rheodem.protocol.schedule import CLOCK_STRAIN, Segment
+from rheodem.model.state import State
 
 _WORK_NAMES = {W_STEPS: "steps", W_SOLVES: "solves", W_ITERS: "cg_iterations", W_RESID: "max_cg_residual",
                W_REBUILDS: "list_builds", W_VIOL: "coulomb_resolves", W_REJECTED: "rejected_steps",
@@ -116,7 +116,7 @@ class OverdampedIntegrator(Integrator):
 
     def begin_segment(self, state: State) -> np.ndarray:
         """The first solve of the segment the driver has just entered (``state.segment``,
-        placed by :meth:`rheodem.schedule.Schedule.enter_segment`): its first sample."""
+        placed by :meth:`rheodem.protocol.schedule.Schedule.enter_segment`): its first sample."""
         self._prepare_segment(state)
         return self._run(state, self.schedule.clock(state), 0, initial=True)
 

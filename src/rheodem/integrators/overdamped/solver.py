@@ -21,8 +21,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from rheodem.forces.contact import slip_velocity
-from rheodem.forces.lubrication import lubrication_force
+from rheodem.model.forces.contact import slip_velocity
+from rheodem.model.forces.lubrication import lubrication_force
 from rheodem.kernels import FASTMATH
 
 # per-pair geometry / coefficient table columns: in range, normal n (from i to j), gap h,

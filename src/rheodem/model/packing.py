@@ -21,8 +21,8 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from rheodem.box import Box, minimum_image
-from rheodem.neighbors import build_pairs
+from rheodem.model.box import Box, minimum_image
+from rheodem.model.neighbors import build_pairs
 
 
 @dataclass

@@ -8,7 +8,7 @@ not a function of time: the overdamped kernel integrates it (``State.strain``), 
 ``strain0`` at ``t0``. The kernels take the protocol as a small float vector
 ``(code, amplitude, omega, t0, strain0)`` (:meth:`Flow.params`, layout ``F_*``), so that a
 protocol made of segments (a rate step, a reversal, a creep test) is a sequence of such
-vectors whose strains join continuously (:mod:`rheodem.schedule` builds the segments; the
+vectors whose strains join continuously (:mod:`rheodem.protocol.schedule` builds the segments; the
 driver gives the integrator each one with ``t0``, ``strain0`` where the previous one ended).
 """
 
@@ -96,12 +96,12 @@ class Flow:
     @classmethod
     def from_config(cls, flow: dict, cfg: dict | None = None) -> "Flow":
         """The flow of a resolved ``[flow]`` table; for a stress, reversal or sequence flow, the
-        flow of its first segment (:func:`rheodem.schedule.protocol_segments`)."""
+        flow of its first segment (:func:`rheodem.protocol.schedule.protocol_segments`)."""
         if flow["type"] == "oscillatory":
             return cls(OSCILLATORY, float(flow["strain_amplitude"]), float(flow["angular_frequency"]))
         if flow["type"] == "steady":
             return cls(STEADY, float(flow["shear_rate"]))
-        from rheodem.schedule import protocol_segments
+        from rheodem.protocol.schedule import protocol_segments
 
         return protocol_segments(cfg if cfg is not None else {"flow": flow})[0].flow
 

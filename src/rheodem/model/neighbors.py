@@ -19,7 +19,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from rheodem.box import Box, minimum_image, wrap_positions
+from rheodem.model.box import Box, minimum_image, wrap_positions
 
 
 @nb.njit(cache=True)

@@ -3,7 +3,7 @@
 Every file of a run directory is either *replaced* atomically (write a temporary
 file in the same directory, flush, ``fsync``, ``rename`` over the target, ``fsync``
 the directory) or *appended* and cut back on resume (see
-:mod:`rheodem.integrity`). So a crash, a kill or a full disk never leaves a
+:mod:`rheodem.storage.integrity`). So a crash, a kill or a full disk never leaves a
 half-written file in place of a good one.
 
 Writes that fail because the disk is full, the quota is exceeded, the file system
@@ -12,7 +12,7 @@ the path and says what to do; the file being replaced is left untouched, so the
 run stays resumable from its last checkpoint.
 
 See Also:
-    :mod:`rheodem.checkpoint` (checkpoint generations), :mod:`rheodem.integrity`
+    :mod:`rheodem.storage.checkpoint` (checkpoint generations), :mod:`rheodem.storage.integrity`
     (repair of appended files on resume).
 """
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from rheodem.neighbors import build_pairs
-from rheodem.system import System
+from rheodem.model.neighbors import build_pairs
+from rheodem.model.system import System
 
 _INT_FIELDS = ("step", "rebuilds", "segment")
 _FLOAT_FIELDS = ("time", "max_nonaffine", "strain_travel", "strain_total", "strain", "rate", "segment_t0",
@@ -45,7 +45,7 @@ class State:
             last solve; kept by the overdamped integrator (under imposed stress the strain
             is integrated, not a function of time, and the rate is solved).
         segment, segment_t0, segment_strain0, segment_clock0: the current protocol segment
-            (:mod:`rheodem.schedule`) and where it started: time, strain, and the value of its
+            (:mod:`rheodem.protocol.schedule`) and where it started: time, strain, and the value of its
             clock (time, or strain_total for a strain-limited segment under imposed stress).
     """
 

@@ -28,10 +28,10 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
-from rheodem.flow import STEADY, STRESS, Flow
+from rheodem.protocol.flow import STEADY, STRESS, Flow
 
 if TYPE_CHECKING:  # pragma: no cover
-    from rheodem.state import State
+    from rheodem.model.state import State
 
 #: Relative tolerance when comparing a time with a multiple of a period.
 TIME_EPS = 1e-9

@@ -27,11 +27,11 @@ another run's configuration is detected on :meth:`CheckpointStore.load`, which
 then falls back to the previous generation with a warning, or raises
 :class:`CheckpointError` naming every damaged file and what to do.
 
-Version 1 is the single ``checkpoint.npz`` written by :meth:`rheodem.state.State.save`
+Version 1 is the single ``checkpoint.npz`` written by :meth:`rheodem.model.state.State.save`
 (arrays plus ``meta_<key>`` members, no checksum); it is read as a generation
 (number 0) so that runs started before this module can be resumed.
 
-Callers must hold the run directory's :class:`rheodem.runlock.RunLock`.
+Callers must hold the run directory's :class:`rheodem.storage.runlock.RunLock`.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from rheodem.safeio import fsync_directory, guard_output, temporary_path
+from rheodem.storage.safeio import fsync_directory, guard_output, temporary_path
 
 __all__ = ["CHECKPOINT_FILE", "PREVIOUS_FILE", "CHECKPOINT_FILES", "FORMAT", "FORMAT_VERSION",
            "CheckpointError", "CheckpointMissing", "CheckpointInfo", "LoadedCheckpoint", "CheckpointStore",

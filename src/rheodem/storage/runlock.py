@@ -50,7 +50,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from rheodem.safeio import guard_output
+from rheodem.storage.safeio import guard_output
 
 __all__ = ["LOCK_FILE", "RunLock", "RunLockError", "RunLockWarning", "LockStatus", "lock_status",
            "describe_activity", "HEARTBEAT_INTERVAL", "STALE_AFTER"]
@@ -579,7 +579,7 @@ def describe_activity(run_dir: str | Path, status: str | None = None) -> str:
         at step N, t = ..., written ...)"`` where ``<status>`` is ``stopped`` for a run
         that ``run.json`` still calls running, else its status (``interrupted``, ``failed``).
     """
-    from rheodem.checkpoint import CheckpointStore
+    from rheodem.storage.checkpoint import CheckpointStore
 
     run_dir = Path(run_dir)
     st = lock_status(run_dir)

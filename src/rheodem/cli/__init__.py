@@ -14,14 +14,14 @@ import sys
 # command name -> module providing ``register(subparsers)``; the registered
 # parser must set ``func`` (callable taking the parsed args, returning int).
 COMMANDS: dict[str, str] = {
-    "run": "rheodem.commands.run",
-    "info": "rheodem.commands.info",
-    "analyze": "rheodem.analysis.commands",
-    "report": "rheodem.analysis.commands",
-    "experiment": "rheodem.experiment.commands",
-    "sweep": "rheodem.sweep.commands",
-    "collect": "rheodem.sweep.commands",
-    "figure": "rheodem.sweep.commands",
+    "run": "rheodem.cli.run",
+    "info": "rheodem.cli.info",
+    "analyze": "rheodem.cli.analyze",
+    "report": "rheodem.cli.analyze",
+    "experiment": "rheodem.cli.experiment",
+    "sweep": "rheodem.cli.sweep",
+    "collect": "rheodem.cli.sweep",
+    "figure": "rheodem.cli.sweep",
 }
 
 

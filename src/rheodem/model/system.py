@@ -3,7 +3,7 @@
 Radii and species, the box, the lubrication coefficient table, the pair-force
 parameter vector handed to the kernels, the Stokes drag coefficients and the
 neighbour-list settings. Built once from the resolved configuration and the initial
-packing; the time-dependent arrays live in :class:`rheodem.state.State`.
+packing; the time-dependent arrays live in :class:`rheodem.model.state.State`.
 """
 
 from __future__ import annotations
@@ -14,17 +14,17 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.box import Box
+from rheodem.model.box import Box
 from rheodem.errors import SimulationError
-from rheodem.forces.lubrication import coefficient_table
-from rheodem.forces.pairs import (N_PARAMS, P_A1, P_ATT_CUT, P_EPS, P_F_CL, P_F_R, P_FRICTIONAL, P_GAMMA_N,
+from rheodem.model.forces.lubrication import coefficient_table
+from rheodem.model.forces.pairs import (N_PARAMS, P_A1, P_ATT_CUT, P_EPS, P_F_CL, P_F_R, P_FRICTIONAL, P_GAMMA_N,
                                   P_H_IN, P_H_OUT, P_HAMAKER, P_KAPPA, P_KN, P_KT, P_MU_C, P_REACH, P_REP_CUT)
-from rheodem.groups import repulsion_force
-from rheodem.packing import Packing, random_packing, read_configuration
+from rheodem.protocol.groups import repulsion_force
+from rheodem.model.packing import Packing, random_packing, read_configuration
 
 
 def pair_parameters(cfg: dict[str, Any]) -> np.ndarray:
-    """The kernels' parameter vector (layout ``rheodem.forces.pairs.P_*``) of a resolved
+    """The kernels' parameter vector (layout ``rheodem.model.forces.pairs.P_*``) of a resolved
     configuration: lubrication cutoffs, contact springs and friction, repulsion and
     attraction, and the interaction reach ``max(h_out, cutoffs)``."""
     prm = np.zeros(N_PARAMS)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.sweep.figures import FigureError, _is_os, _save, case_kind, load_rows, relative_rate
+from rheodem.figures.sweep import FigureError, _is_os, _save, case_kind, load_rows, relative_rate
 
 __all__ = ["ClusterCase", "cluster_cases", "figure_clusters"]
 
@@ -114,7 +114,7 @@ def figure_clusters(sources: Sequence[str | Path], out: str | Path, gamma0: floa
     """
     import matplotlib.pyplot as plt
 
-    from rheodem.plots import draw_clusters_3d
+    from rheodem.figures.run import draw_clusters_3d
 
     cases = cluster_cases(sources, gap_threshold, min_size)
     amps = sorted({c.gamma0 for c, _, _ in cases})

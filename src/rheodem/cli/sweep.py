@@ -8,7 +8,7 @@
   and ``cycles.parquet`` (:mod:`rheodem.sweep.collect`).
 - ``rheodem figure {viscosity,budget,gaps,median-gap,clusters,viscosity-n,slope-n,transient,flow-curve} SOURCE...
   [--out FILE]`` draws a figure from sweep directories, results CSV files and cycle tables
-  (:mod:`rheodem.sweep.figures`).
+  (:mod:`rheodem.figures.sweep`).
 """
 
 from __future__ import annotations
@@ -190,7 +190,7 @@ def collect_main(args: argparse.Namespace) -> int:
 
 def figure_main(args: argparse.Namespace) -> int:
     """Entry of ``rheodem figure``."""
-    from rheodem.sweep.figures import CYCLE_FIGURES, FIGURES, FigureError, load_rows, load_tables
+    from rheodem.figures.sweep import CYCLE_FIGURES, FIGURES, FigureError, load_rows, load_tables
 
     try:
         first = Path(args.sources[0])
@@ -198,7 +198,7 @@ def figure_main(args: argparse.Namespace) -> int:
             f"{args.name}.png"
         kwargs: dict = {}
         if args.name == "clusters":  # reads the cases' trajectories, not a results table
-            from rheodem.sweep.figure_clusters import figure_clusters
+            from rheodem.figures.clusters import figure_clusters
 
             path = figure_clusters(args.sources, out, gamma0=args.gamma0, gap_threshold=args.gap_threshold)
             print(f"wrote {path}")

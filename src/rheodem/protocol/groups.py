@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from rheodem.flow import reference_rate
-from rheodem.forces.repulsion import repulsion_force_scale
+from rheodem.protocol.flow import reference_rate
+from rheodem.model.forces.repulsion import repulsion_force_scale
 
 #: Above these the run leaves the overdamped / hard-sphere regime.
 ST_LIMIT = 1e-2

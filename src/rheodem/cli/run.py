@@ -54,11 +54,11 @@ def _announce(name: str) -> None:
 def main(args: argparse.Namespace) -> int:
     import warnings
 
-    from rheodem.checkpoint import CheckpointStore
+    from rheodem.storage.checkpoint import CheckpointStore
     from rheodem.config import ConfigError, load_config
-    from rheodem.interrupt import StopSignals
-    from rheodem.runlock import RunLock, RunLockError, RunLockWarning
-    from rheodem.safeio import OutputError, check_writable
+    from rheodem.storage.interrupt import StopSignals
+    from rheodem.storage.runlock import RunLock, RunLockError, RunLockWarning
+    from rheodem.storage.safeio import OutputError, check_writable
     from rheodem.simulation import Simulation, SimulationError
 
     out = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
@@ -98,6 +98,6 @@ def main(args: argparse.Namespace) -> int:
         print(f"rheodem run: {status} ({why}) at step {st.step}, t = {st.time:.6g}: checkpoint written; "
               f"continue with: {again}", file=sys.stderr)
         return stop.exit_code if stop.signal else 1
-    from rheodem.commands.summary import print_summary
+    from rheodem.cli.summary import print_summary
     print_summary(out, quiet=args.quiet)
     return 0

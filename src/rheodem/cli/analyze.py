@@ -3,7 +3,7 @@
 ``rheodem analyze DIR [--json] [--window N]`` prints the summary of
 :func:`rheodem.analysis.summary.analyze_run` (readable text, or one JSON object).
 ``rheodem report DIR [--out OUT]`` writes ``report.html`` (figures embedded) and the
-PNGs via :func:`rheodem.report.write_report`. Errors (missing directory, no
+PNGs via :func:`rheodem.figures.report.write_report`. Errors (missing directory, no
 ``stress.csv``, no complete cycle, ...) print one line on stderr and exit with 1.
 """
 
@@ -83,7 +83,7 @@ def report_main(args) -> int:
     """Entry of ``rheodem report``."""
 
     def run(a) -> int:
-        from rheodem.report import write_report
+        from rheodem.figures.report import write_report
 
         out = write_report(a.directory, a.out, **_settings(a))
         print(f"wrote {out}")

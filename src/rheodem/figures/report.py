@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 
-from rheodem import plots  # noqa: E402
+from rheodem.figures import run as plots  # noqa: E402
 from rheodem.analysis.rheology import OscillatoryShearRheology  # noqa: E402
 from rheodem.analysis.summary import RunAnalysis, analyze_run  # noqa: E402
 

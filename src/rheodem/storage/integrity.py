@@ -50,7 +50,7 @@ from typing import Literal, Sequence
 
 import numpy as np
 
-from rheodem.safeio import atomic_write_text, fsync_directory, guard_output, temporary_path
+from rheodem.storage.safeio import atomic_write_text, fsync_directory, guard_output, temporary_path
 
 __all__ = ["OutputDamageError", "RepairReport", "repair_csv", "repair_trajectory", "repair_outputs",
            "TIME_LOG", "RESTART_HINT"]

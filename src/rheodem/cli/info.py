@@ -1,7 +1,7 @@
 """``rheodem info DIR``: what a run is, how far it got, and whether a process is working on it.
 
 The state line says ``running (pid ... on host, since ...)`` only while a live process
-holds the run directory's lock (:mod:`rheodem.runlock`); otherwise ``stopped (no live
+holds the run directory's lock (:mod:`rheodem.storage.runlock`); otherwise ``stopped (no live
 process; last checkpoint at step N, t = ..., written ...)`` for a run whose ``run.json``
 still says running (killed, crashed, preempted), or the recorded status
 (``interrupted``, ``failed``) with the same note, or ``finished``.
@@ -29,9 +29,9 @@ def describe(run_dir: Path) -> dict:
     ``status`` is what the run is now: ``"running"`` only while a live process holds the
     lock, ``"stopped"`` when run.json says running but no live process does, else
     run.json's status; ``recorded_status`` is run.json's; ``activity`` the one-line
-    description (:func:`rheodem.runlock.describe_activity`); ``lock`` the holder, if any.
+    description (:func:`rheodem.storage.runlock.describe_activity`); ``lock`` the holder, if any.
     """
-    from rheodem.runlock import describe_activity, lock_status
+    from rheodem.storage.runlock import describe_activity, lock_status
 
     meta = json.loads((run_dir / "run.json").read_text())
     recorded = meta.get("status")
@@ -48,7 +48,7 @@ def describe(run_dir: Path) -> dict:
     integ = meta["integrator"]
     step = meta["progress"]["step"]
     t_now = meta["progress"]["t"]
-    from rheodem.checkpoint import CheckpointStore
+    from rheodem.storage.checkpoint import CheckpointStore
 
     info = CheckpointStore(run_dir).peek()  # the newest generation that opens
     if info is not None and info.step is not None:

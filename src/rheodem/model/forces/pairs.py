@@ -15,11 +15,11 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from rheodem.box import minimum_image
-from rheodem.forces.attraction import attraction_magnitude
-from rheodem.forces.contact import contact_pair
-from rheodem.forces.lubrication import lubrication_pair
-from rheodem.forces.repulsion import repulsion_magnitude
+from rheodem.model.box import minimum_image
+from rheodem.model.forces.attraction import attraction_magnitude
+from rheodem.model.forces.contact import contact_pair
+from rheodem.model.forces.lubrication import lubrication_pair
+from rheodem.model.forces.repulsion import repulsion_magnitude
 from rheodem.kernels import FASTMATH
 
 #: Stress contributions, in the order of the stress arrays' first axis.
@@ -43,7 +43,7 @@ def pair_forces(pos, vel, omg, radius, species, coef, pair_i, pair_j, xi_old, fr
     """Add all pair forces and torques to ``force``/``torque`` (N, 3).
 
     Args:
-        coef: (S, S, 8) lubrication table (:func:`rheodem.forces.lubrication.coefficient_table`).
+        coef: (S, S, 8) lubrication table (:func:`rheodem.model.forces.lubrication.coefficient_table`).
         pair_i, pair_j: Verlet list (i < j). xi_old (P, 3), fric_old (P,): committed
             contact history; xi_new, fric_new receive the new history (not committed here).
         delta: wrapped Lees–Edwards offset [length]; rate: gamma_dot(t) (image velocity jump

@@ -1,1 +1,0 @@
-"""CLI subcommands of the simulation engine (run, info)."""
