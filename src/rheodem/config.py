@@ -453,16 +453,6 @@ def _resolve_segments(segments: list[Any]) -> list[dict[str, Any]]:
     return out
 
 
-def imposed_stress_unit(cfg: dict[str, Any]) -> float:
-    """The stress (code units mu_f/time) of one unit of [flow] stress_units."""
-    units = cfg["flow"].get("stress_units") or "viscous"
-    if units == "repulsion":
-        return float(cfg["repulsion"]["force"])
-    if units == "critical_load":
-        return float(cfg["contact"]["critical_load"])
-    return 1.0
-
-
 def _check_until_steady(cfg: dict[str, Any], given_flow: dict[str, Any], length: str, cap: str) -> None:
     """until_steady needs a cap (max_cycles / max_strain) at least as long as the analysis window;
     then the cap is the run length and the fixed length key is not used."""

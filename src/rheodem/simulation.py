@@ -55,6 +55,7 @@ import numpy as np
 from rheodem import __version__
 from rheodem.storage.checkpoint import CheckpointError, CheckpointMissing, CheckpointStore, canonical_config_json
 from rheodem.config import load_config, resolve_config
+from rheodem.sections import as_config
 from rheodem.errors import SimulationError
 from rheodem.protocol.flow import Flow
 from rheodem.protocol.groups import derived_groups, json_safe, regime_warnings
@@ -116,16 +117,17 @@ class Simulation:
             cfg = config
         else:
             cfg = resolve_config(config)
-        self.cfg = cfg
+        self.cfg = cfg  # the resolved dict (run.json, checkpoints)
+        self.config = as_config(cfg)  # its typed sections (what the driver reads)
         self.run_dir = Path(run_dir)
         self.config_path = config_path
         self.quiet = quiet
-        self.flow = Flow.from_config(cfg["flow"], cfg)
-        self.system = System.from_config(cfg)
+        self.flow = Flow.from_config(cfg=self.config)
+        self.system = System.from_config(self.config)
         cls = integrator_class(cfg)
-        self.schedule: Schedule = cls.quantize(cfg, make_schedule(cfg, self.flow))
+        self.schedule: Schedule = cls.quantize(cfg, make_schedule(self.config, self.flow))
         self.integrator = cls(cfg, self.system, self.flow, self.schedule)
-        self.groups = derived_groups(cfg)
+        self.groups = derived_groups(self.config)
         self.warnings = regime_warnings(self.groups) + self.integrator.warnings() + self._axes_warnings()
         self.state: State | None = None
         self.monitor = self._new_monitor()
@@ -136,29 +138,29 @@ class Simulation:
     def _axes_description(self) -> str | None:
         """The axis mapping applied to a configuration file, as run.json records it (None
         without a file)."""
-        if not self.cfg["system"]["configuration"]:
+        if not self.config.system.configuration:
             return None
-        axes, given = configuration_axes(self.cfg)
+        axes, given = configuration_axes(self.config)
         return describe_axes(axes) + ("" if given else " (not given: the default)")
 
     def _axes_warnings(self) -> list[str]:
-        if not self.cfg["system"]["configuration"]:
+        if not self.config.system.configuration:
             return []
-        axes, given = configuration_axes(self.cfg)
+        axes, given = configuration_axes(self.config)
         if given:
             return []
         return [f"[system] configuration_axes not given: the file's axes were mapped as {describe_axes(axes)}; "
                 'set "hlgd", "lfdem" (flow x, gradient z) or a permutation to say how the file is oriented']
 
     def _new_monitor(self) -> SteadyStateMonitor:
-        f = self.cfg["flow"]
-        return SteadyStateMonitor(self.schedule, f["strain_amplitude"], f["angular_frequency"],
-                                  self.cfg["analysis"]["window"])
+        f = self.config.flow
+        return SteadyStateMonitor(self.schedule, f.strain_amplitude, f.angular_frequency,
+                                  self.config.analysis.window)
 
     # ------------------------------------------------------------------ metadata
     @property
     def until_steady(self) -> bool:
-        return bool(self.cfg["flow"]["until_steady"])
+        return bool(self.config.flow.until_steady)
 
     def metadata(self, status: str, finished: str | None = None, error: str | None = None) -> dict[str, Any]:
         """The content of run.json."""
@@ -190,7 +192,7 @@ class Simulation:
             "error": error,
             "config_path": self.config_path,
             "config": self.cfg,
-            "seed": self.cfg["system"]["seed"],
+            "seed": self.config.system.seed,
             "groups": json_safe(self.groups),
             "system": {
                 "n_particles": s.n,
@@ -233,7 +235,7 @@ class Simulation:
         key = "cycle" if sch.oscillatory else ("strain" if not sch.segmented else sch.progress_label)
         rec.update({"step": int(self.state.step), "t": float(self.state.time),
                     key: sch.progress_of(self.state),
-                    "until_steady": self.until_steady, "window": self.cfg["analysis"]["window"]})
+                    "until_steady": self.until_steady, "window": self.config.analysis.window})
         return rec
 
     def _resumable(self, status: str) -> bool:
@@ -535,7 +537,7 @@ class Simulation:
         timer = ProgressTimer(sch.progress_label, sch.progress_end)
         budget = 16
         last_ckpt = time.perf_counter()
-        interval = self.cfg["output"]["checkpoint_interval"]
+        interval = self.config.output.checkpoint_interval
         while True:
             if self.stop_reason in ("steady", "cap", "end") or sch.finished(st):
                 if self.stop_reason is None:

@@ -11,11 +11,12 @@ from __future__ import annotations
 from typing import Any
 
 from rheodem.integrators.base import Integrator
+from rheodem.sections import Config, as_config
 
 
-def integrator_class(cfg: dict[str, Any]) -> type[Integrator]:
+def integrator_class(cfg: Config | dict[str, Any]) -> type[Integrator]:
     """The integrator class of ``[integrator] type``."""
-    kind = cfg["integrator"]["type"]
+    kind = as_config(cfg).integrator.type
     if kind == "inertial":
         from rheodem.integrators.inertial import InertialIntegrator
         return InertialIntegrator

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from rheodem.protocol.flow import Flow
+from rheodem.sections import as_config
 from rheodem.protocol.schedule import Schedule
 from rheodem.model.state import State
 from rheodem.model.system import System
@@ -41,7 +42,7 @@ class Integrator(ABC):
     """Base class of the time integrators.
 
     Args:
-        cfg: resolved configuration.
+        cfg: resolved configuration (dict, kept as ``cfg``; its typed sections are ``config``).
         system: the static particle system.
         flow: the imposed flow.
         schedule: the run's schedule (already passed through :meth:`quantize` by the driver).
@@ -52,6 +53,7 @@ class Integrator(ABC):
 
     def __init__(self, cfg: dict[str, Any], system: System, flow: Flow, schedule: Schedule):
         self.cfg = cfg
+        self.config = as_config(cfg)
         self.system = system
         self.flow = flow
         self.schedule = schedule

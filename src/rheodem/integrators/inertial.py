@@ -18,25 +18,28 @@ from rheodem.integrators._inertial_kernels import advance_inertial, evaluate
 from rheodem.integrators.base import Integrator
 from rheodem.integrators.samples import N_SAMPLE_COLS, sample_row
 from rheodem.protocol.schedule import Schedule
+from rheodem.sections import Config, as_config
 from rheodem.model.state import State
 
 
-def step_grid(cfg: dict[str, Any], schedule: Schedule) -> tuple[float, int, int, int]:
-    """``(dt, total_steps, sample_every, frame_every)`` of the fixed-step scheme."""
-    dt = cfg["integrator"]["dt"]
-    out = cfg["output"]
+def step_grid(cfg: Config | dict[str, Any], schedule: Schedule) -> tuple[float, int, int, int]:
+    """``(dt, total_steps, sample_every, frame_every)`` of the fixed-step scheme (``[integrator] dt``,
+    ``[flow] cycles`` or ``strain``, the ``[output]`` spacings)."""
+    config = as_config(cfg)
+    dt = config.integrator.dt
+    out = config.output
     if schedule.oscillatory:
-        samples = out["stress_samples_per_cycle"]
-        frames = out["frames_per_cycle"]
+        samples = out.stress_samples_per_cycle
+        frames = out.frames_per_cycle
         unit = math.lcm(samples, frames) if frames > 0 else samples
         n_cycle = unit * math.ceil(schedule.unit_time / (dt * unit) - 1e-9)
-        total = int(round(cfg["flow"]["cycles"] * n_cycle))
+        total = int(round(config.flow.cycles * n_cycle))
         return schedule.unit_time / n_cycle, total, n_cycle // samples, \
             (n_cycle // frames if frames > 0 else n_cycle)
     per_unit = schedule.unit_time / dt
-    total = int(round(cfg["flow"]["strain"] * per_unit))
-    sample_every = max(1, int(round(per_unit / out["stress_samples_per_unit_strain"])))
-    fpu = out["frames_per_unit_strain"]
+    total = int(round(config.flow.strain * per_unit))
+    sample_every = max(1, int(round(per_unit / out.stress_samples_per_unit_strain)))
+    fpu = out.frames_per_unit_strain
     frame_every = max(1, int(round(per_unit / fpu))) if fpu > 0 else 0
     return dt, total, sample_every, frame_every
 
@@ -54,18 +57,18 @@ class InertialIntegrator(Integrator):
     def __init__(self, cfg, system, flow, schedule):
         super().__init__(cfg, system, flow, schedule)
         self.dt, self.total_steps, self.sample_every, self.frame_every = step_grid(cfg, schedule)
-        rho = cfg["integrator"]["density"]
+        rho = self.config.integrator.density
         mass = rho * (4.0 / 3.0) * np.pi * system.radius**3
         self.inv_mass = 1.0 / mass
         self.inv_inertia = 1.0 / (0.4 * mass * system.radius**2)
         n = system.n
         self.acceleration = np.zeros((n, 3))
         self.angular_acceleration = np.zeros((n, 3))
-        self.offset_lag = bool(cfg["integrator"]["offset_lag"])
+        self.offset_lag = bool(self.config.integrator.offset_lag)
 
     # ------------------------------------------------------------------ contract
     def start(self, state: State) -> np.ndarray:
-        if self.cfg["integrator"]["initial_velocities"] == "force_balanced":
+        if self.config.integrator.initial_velocities == "force_balanced":
             from rheodem.integrators.overdamped.integrator import force_balanced_velocities
             force_balanced_velocities(self.system, state, self.flow.rate(state.time), self.flow.strain(state.time))
         return self._evaluate_now(state)
@@ -126,14 +129,14 @@ class InertialIntegrator(Integrator):
         unit_key = "steps_per_cycle" if self.schedule.oscillatory else "steps_per_unit_strain"
         return {"type": self.kind, "dt": self.dt, unit_key: self.schedule.unit_time / self.dt,
                 "total_steps": self.total_steps, "stress_every_steps": self.sample_every,
-                "frame_every_steps": self.frame_every, "initial_velocities": self.cfg["integrator"]["initial_velocities"],
+                "frame_every_steps": self.frame_every, "initial_velocities": self.config.integrator.initial_velocities,
                 "offset_lag": self.offset_lag}
 
     def warnings(self) -> list[str]:
         """Explicit-integration bound: dt below about m / (2 X_A(h_in)) of the stiffest pair."""
         s = self.system
-        h_in = self.cfg["lubrication"]["inner_cutoff"]
-        rho = self.cfg["integrator"]["density"]
+        h_in = self.config.lubrication.inner_cutoff
+        rho = self.config.integrator.density
         worst = math.inf
         for a, ai in enumerate(s.species_radii):
             for b, aj in enumerate(s.species_radii):

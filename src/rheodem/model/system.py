@@ -14,40 +14,46 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.model.box import Box
 from rheodem.errors import SimulationError
+from rheodem.model.box import Box
 from rheodem.model.forces.lubrication import coefficient_table
 from rheodem.model.forces.pairs import (N_PARAMS, P_A1, P_ATT_CUT, P_EPS, P_F_CL, P_F_R, P_FRICTIONAL, P_GAMMA_N,
-                                  P_H_IN, P_H_OUT, P_HAMAKER, P_KAPPA, P_KN, P_KT, P_MU_C, P_REACH, P_REP_CUT)
-from rheodem.protocol.groups import repulsion_force
+                                        P_H_IN, P_H_OUT, P_HAMAKER, P_KAPPA, P_KN, P_KT, P_MU_C, P_REACH, P_REP_CUT)
+from rheodem.model.forces.repulsion import repulsion_force
 from rheodem.model.packing import Packing, random_packing, read_configuration
+from rheodem.sections import Config, as_config
 
 
-def pair_parameters(cfg: dict[str, Any]) -> np.ndarray:
+def pair_parameters(cfg: Config | dict[str, Any]) -> np.ndarray:
     """The kernels' parameter vector (layout ``rheodem.model.forces.pairs.P_*``) of a resolved
     configuration: lubrication cutoffs, contact springs and friction, repulsion and
-    attraction, and the interaction reach ``max(h_out, cutoffs)``."""
+    attraction, and the interaction reach ``max(h_out, cutoffs)``.
+
+    Reads ``[lubrication]``, ``[contact]``, ``[repulsion]`` (and, for F_r from Sr_repl, the
+    reference rate of ``[flow]`` and ``[groups] sr_prefactor``), ``[attraction]``."""
+    config = as_config(cfg)
     prm = np.zeros(N_PARAMS)
-    lub, con = cfg["lubrication"], cfg["contact"]
-    prm[P_H_IN] = lub["inner_cutoff"]
-    prm[P_H_OUT] = lub["outer_cutoff"]
-    prm[P_KN] = con["kn"]
-    prm[P_KT] = con["kt"]
-    prm[P_MU_C] = con["friction"]
-    prm[P_F_CL] = con["critical_load"]
-    prm[P_GAMMA_N] = con["normal_damping"]
-    prm[P_FRICTIONAL] = 1.0 if (con["kt"] > 0 and con["friction"] > 0) else 0.0
-    reach = lub["outer_cutoff"]
-    if "repulsion" in cfg:
-        prm[P_F_R] = repulsion_force(cfg)
-        prm[P_KAPPA] = 1.0 / cfg["repulsion"]["debye_length"]
-        prm[P_REP_CUT] = cfg["repulsion"]["cutoff"]
-        reach = max(reach, cfg["repulsion"]["cutoff"])
-    if "attraction" in cfg:
-        prm[P_HAMAKER] = cfg["attraction"]["hamaker"]
-        prm[P_EPS] = cfg["attraction"]["epsilon"]
-        prm[P_ATT_CUT] = cfg["attraction"]["cutoff"]
-        reach = max(reach, cfg["attraction"]["cutoff"])
+    lub, con = config.lubrication, config.contact
+    prm[P_H_IN] = lub.inner_cutoff
+    prm[P_H_OUT] = lub.outer_cutoff
+    prm[P_KN] = con.kn
+    prm[P_KT] = con.kt
+    prm[P_MU_C] = con.friction
+    prm[P_F_CL] = con.critical_load
+    prm[P_GAMMA_N] = con.normal_damping
+    prm[P_FRICTIONAL] = 1.0 if (con.kt > 0 and con.friction > 0) else 0.0
+    reach = lub.outer_cutoff
+    rep, att = config.repulsion, config.attraction
+    if rep is not None:
+        prm[P_F_R] = repulsion_force(config)
+        prm[P_KAPPA] = 1.0 / rep.debye_length
+        prm[P_REP_CUT] = rep.cutoff
+        reach = max(reach, rep.cutoff)
+    if att is not None:
+        prm[P_HAMAKER] = att.hamaker
+        prm[P_EPS] = att.epsilon
+        prm[P_ATT_CUT] = att.cutoff
+        reach = max(reach, att.cutoff)
     prm[P_REACH] = reach
     prm[P_A1] = 1.0
     return prm
@@ -57,19 +63,20 @@ def pair_parameters(cfg: dict[str, Any]) -> np.ndarray:
 DEFAULT_AXES = "hlgd"
 
 
-def configuration_axes(cfg: dict[str, Any]) -> tuple[str, bool]:
-    """``(convention applied to the configuration file, whether it was given)``."""
-    given = cfg["system"]["configuration_axes"]
+def configuration_axes(cfg: Config | dict[str, Any]) -> tuple[str, bool]:
+    """``(convention applied to the configuration file, whether it was given)`` (``[system]``)."""
+    given = as_config(cfg).system.configuration_axes
     return (given, True) if given is not None else (DEFAULT_AXES, False)
 
 
-def initial_packing(cfg: dict[str, Any]) -> Packing:
+def initial_packing(cfg: Config | dict[str, Any]) -> Packing:
     """The initial configuration: the file of ``[system] configuration`` or a random packing."""
-    sysc = cfg["system"]
-    if sysc["configuration"]:
-        return read_configuration(sysc["configuration"], configuration_axes(cfg)[0])
-    return random_packing(sysc["n_particles"], sysc["volume_fraction"], sysc["size_ratio"],
-                          sysc["large_volume_share"], sysc["seed"])
+    config = as_config(cfg)
+    sysc = config.system
+    if sysc.configuration:
+        return read_configuration(sysc.configuration, configuration_axes(config)[0])
+    return random_packing(sysc.n_particles, sysc.volume_fraction, sysc.size_ratio, sysc.large_volume_share,
+                          sysc.seed)
 
 
 @dataclass
@@ -105,19 +112,23 @@ class System:
         return int(self.radius.shape[0])
 
     @classmethod
-    def from_config(cls, cfg: dict[str, Any], packing: Packing | None = None) -> "System":
-        packing = packing if packing is not None else initial_packing(cfg)
+    def from_config(cls, cfg: Config | dict[str, Any], packing: Packing | None = None) -> "System":
+        """The system of a resolved configuration (``[system]``, the pair parameters,
+        ``[flow] zero_velocity_plane``, ``[neighbors] skin``) on ``packing`` (default: the
+        configuration's initial packing)."""
+        config = as_config(cfg)
+        packing = packing if packing is not None else initial_packing(config)
         radii = np.ascontiguousarray(packing.radii, dtype=np.float64)
         species_radii, species = np.unique(np.round(radii, 12), return_inverse=True)
         sd = np.empty((len(radii), 6))
         sd[:, :3] = (6.0 * np.pi * radii)[:, None]
         sd[:, 3:] = (8.0 * np.pi * radii**3)[:, None]
-        prm = pair_parameters(cfg)
+        prm = pair_parameters(config)
         box = packing.box
-        y0 = 0.5 * box.ly if cfg["flow"]["zero_velocity_plane"] == "center" else 0.0
+        y0 = 0.5 * box.ly if config.flow.zero_velocity_plane == "center" else 0.0
         system = cls(box=box, radius=radii, species=species.astype(np.int64), species_radii=species_radii,
                      coef=coefficient_table(species_radii), prm=prm, stokes_diag=sd, reach=float(prm[P_REACH]),
-                     skin=float(cfg["neighbors"]["skin"]), phi=packing.volume_fraction, y0=y0, packing=packing)
+                     skin=float(config.neighbors.skin), phi=packing.volume_fraction, y0=y0, packing=packing)
         system.check_box()
         return system
 

@@ -14,12 +14,16 @@ driver gives the integrator each one with ``t0``, ``strain0`` where the previous
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numba as nb
 import numpy as np
+
+from rheodem.sections import Config, as_config, imposed_stress_unit
+from rheodem.sections import reference_rate as _reference_rate
 
 STEADY = 0
 OSCILLATORY = 1
@@ -52,31 +56,15 @@ def rate_at(fp, t):
     return fp[F_AMP] * fp[F_OMEGA] * np.cos(fp[F_OMEGA] * (t - fp[F_T0]))
 
 
-def reference_rate(flow: dict[str, Any], cfg: dict[str, Any] | None = None) -> float:
-    """The rate that sets the force scales of a resolved ``[flow]`` table [1/time]: gamma_dot
-    (steady, reversal), gamma0 * omega (oscillatory, the largest rate); under imposed stress
-    sigma / mu_f (the rate of the solvent alone at that stress, an upper bound of the
-    suspension's rate sigma / (mu_f eta_r)); a sequence: the largest |rate| of its rate
-    segments, else sigma / mu_f of its largest |stress|. ``cfg`` (the whole configuration) is
-    needed for a stress given in force units ([flow] stress_units)."""
-    kind = flow["type"]
-    if kind == "oscillatory":
-        return float(flow["strain_amplitude"] * flow["angular_frequency"])
-    if kind in ("steady", "reversal") and flow.get("shear_rate") is not None:
-        return float(flow["shear_rate"])
-    unit = 1.0
-    if flow.get("stress_units", "viscous") != "viscous":
-        if cfg is None:
+def reference_rate(flow: dict[str, Any] | None = None, cfg: Config | dict[str, Any] | None = None) -> float:
+    """The rate that sets the force scales [1/time] (:func:`rheodem.sections.reference_rate`) of a
+    resolved configuration ``cfg``, or of a resolved ``[flow]`` table alone (``cfg`` None; a
+    stress must then be in viscous units)."""
+    if cfg is None:
+        if (flow or {}).get("stress_units", "viscous") != "viscous":
             raise ValueError("reference_rate: a stress in force units needs the whole configuration")
-        from rheodem.config import imposed_stress_unit
-
-        unit = imposed_stress_unit(cfg)
-    if kind == "sequence":
-        rates = [abs(s["shear_rate"]) for s in flow["segments"] if s["shear_rate"] is not None]
-        if rates and max(rates) > 0:
-            return float(max(rates))
-        return float(max(abs(s["shear_stress"]) for s in flow["segments"]) * unit)
-    return float(flow["shear_stress"]) * unit
+        cfg = {"flow": flow}
+    return _reference_rate(cfg)
 
 
 @dataclass(frozen=True)
@@ -94,16 +82,29 @@ class Flow:
     strain0: float = 0.0
 
     @classmethod
-    def from_config(cls, flow: dict, cfg: dict | None = None) -> "Flow":
-        """The flow of a resolved ``[flow]`` table; for a stress, reversal or sequence flow, the
-        flow of its first segment (:func:`rheodem.protocol.schedule.protocol_segments`)."""
-        if flow["type"] == "oscillatory":
-            return cls(OSCILLATORY, float(flow["strain_amplitude"]), float(flow["angular_frequency"]))
-        if flow["type"] == "steady":
-            return cls(STEADY, float(flow["shear_rate"]))
-        from rheodem.protocol.schedule import protocol_segments
-
-        return protocol_segments(cfg if cfg is not None else {"flow": flow})[0].flow
+    def from_config(cls, flow: Any = None, cfg: Config | dict[str, Any] | None = None) -> "Flow":
+        """The flow of a resolved configuration ``cfg`` (or of its ``[flow]`` table ``flow`` alone,
+        stresses then in code units); for a stress, reversal or sequence flow, the flow of its
+        first segment (the first of :func:`rheodem.protocol.schedule.protocol_segments`)."""
+        if cfg is None:
+            config = as_config({"flow": flow if isinstance(flow, dict) else dataclasses.asdict(flow)})
+            unit = 1.0
+        else:
+            config = as_config(cfg)
+            unit = imposed_stress_unit(config)
+        f = config.flow
+        if f.type == "oscillatory":
+            return cls(OSCILLATORY, float(f.strain_amplitude), float(f.angular_frequency))
+        if f.type == "steady":
+            return cls(STEADY, float(f.shear_rate))
+        if f.type == "sequence":
+            first = f.segments[0]
+            rate, stress = first.shear_rate, first.shear_stress
+        else:  # stress, reversal: the forward segment
+            rate, stress = f.shear_rate, f.shear_stress
+        if stress is not None:
+            return cls(STRESS, float(stress * unit))
+        return cls(STEADY, float(rate))
 
     @property
     def is_oscillatory(self) -> bool:

@@ -15,42 +15,42 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from rheodem.protocol.flow import reference_rate
-from rheodem.model.forces.repulsion import repulsion_force_scale
+from rheodem.model.forces.repulsion import repulsion_force
+from rheodem.sections import Config, as_config, reference_rate
+
+__all__ = ["ST_LIMIT", "STIFFNESS_LIMIT", "derived_groups", "json_safe", "regime_warnings", "repulsion_force"]
 
 #: Above these the run leaves the overdamped / hard-sphere regime.
 ST_LIMIT = 1e-2
 STIFFNESS_LIMIT = 1e-4
 
 
-def repulsion_force(cfg: dict[str, Any]) -> float:
-    """F_r [force] of a resolved configuration (0 without repulsion)."""
-    return repulsion_force_scale(cfg.get("repulsion"), cfg["groups"]["sr_prefactor"], reference_rate(cfg["flow"], cfg))
-
-
-def derived_groups(cfg: dict[str, Any]) -> dict[str, Any]:
-    """Dimensionless groups of a resolved configuration (a = 1, mu = 1)."""
-    rate = reference_rate(cfg["flow"], cfg)
-    rho = cfg["integrator"]["density"]
-    kn = cfg["contact"]["kn"]
-    f_cl = cfg["contact"]["critical_load"]
-    c = cfg["groups"]["sr_prefactor"]
+def derived_groups(cfg: Config | dict[str, Any]) -> dict[str, Any]:
+    """Dimensionless groups of a resolved configuration (a = 1, mu = 1): reads ``[flow]`` (the
+    reference rate), ``[integrator] type, density``, ``[contact] kn, critical_load``,
+    ``[groups] sr_prefactor``, ``[repulsion]`` and ``[attraction]``."""
+    config = as_config(cfg)
+    rate = reference_rate(config)
+    rho = config.integrator.density
+    kn = config.contact.kn
+    f_cl = config.contact.critical_load
+    c = config.groups.sr_prefactor
     b = 6.0 * math.pi * c
-    f_r = repulsion_force(cfg)
-    att = cfg.get("attraction")
+    f_r = repulsion_force(config)
+    att = config.attraction
     out: dict[str, Any] = {
         "reference_rate": rate,
         "sr_prefactor": c,
-        "stokes_number": rho * rate if cfg["integrator"]["type"] == "inertial" else 0.0,
+        "stokes_number": rho * rate if config.integrator.type == "inertial" else 0.0,
         "stiffness_scaled_rate": rate / math.sqrt(kn / rho),
         "friction_scaled_rate": (6.0 * math.pi * rate / f_cl) if f_cl > 0 else math.inf,
         "repulsion_force": f_r if f_r > 0 else None,
         "sr_repl": (b * rate / f_r) if f_r > 0 else None,
-        "attraction_force_at_contact": (att["hamaker"] / (12.0 * att["epsilon"] ** 2)) if att else None,
+        "attraction_force_at_contact": (att.hamaker / (12.0 * att.epsilon ** 2)) if att else None,
         "force_scale": 6.0 * math.pi * rate,
     }
-    if cfg["flow"]["type"] == "oscillatory":
-        out["oscillatory_stokes_number"] = rho * cfg["flow"]["angular_frequency"] * (2.0 / 9.0)
+    if config.flow.type == "oscillatory":
+        out["oscillatory_stokes_number"] = rho * config.flow.angular_frequency * (2.0 / 9.0)
     return out
 
 

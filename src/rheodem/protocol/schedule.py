@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 from rheodem.protocol.flow import STEADY, STRESS, Flow
+from rheodem.sections import Config, as_config, imposed_stress_unit
 
 if TYPE_CHECKING:  # pragma: no cover
     from rheodem.model.state import State
@@ -246,33 +247,35 @@ class Schedule:
         return t >= self.t_end - TIME_EPS * self.sample_dt
 
 
-def make_schedule(cfg: dict[str, Any], flow: Flow) -> Schedule:
+def make_schedule(cfg: Config | dict[str, Any], flow: Flow) -> Schedule:
     """The schedule of a resolved configuration: OS frames at every cycle start plus
     ``frames_per_cycle`` per cycle; SS frames ``frames_per_unit_strain`` per unit strain;
-    stress, reversal and sequence flows: :func:`protocol_segments`."""
-    out = cfg["output"]
-    if cfg["flow"]["type"] not in ("steady", "oscillatory"):
-        segs = tuple(protocol_segments(cfg))
+    stress, reversal and sequence flows: :func:`protocol_segments`. Reads ``[flow]`` (type,
+    cycles, strain) and ``[output]`` (the sample and frame spacings)."""
+    config = as_config(cfg)
+    out = config.output
+    if config.flow.type not in ("steady", "oscillatory"):
+        segs = tuple(protocol_segments(config))
         first = segs[0]
         return Schedule(t_end=math.inf, sample_dt=first.sample_step, frame_dt=first.frame_step, unit_time=first.unit,
                         oscillatory=False, flow=first.flow, protocol=segs)
     if flow.is_oscillatory:
         period = flow.period
-        fpc = out["frames_per_cycle"]
-        return Schedule(t_end=cfg["flow"]["cycles"] * period, sample_dt=period / out["stress_samples_per_cycle"],
+        fpc = out.frames_per_cycle
+        return Schedule(t_end=config.flow.cycles * period, sample_dt=period / out.stress_samples_per_cycle,
                         frame_dt=period / fpc if fpc > 0 else period, unit_time=period, oscillatory=True, flow=flow)
     unit = 1.0 / flow.reference_rate
-    fpu = out["frames_per_unit_strain"]
-    return Schedule(t_end=cfg["flow"]["strain"] * unit, sample_dt=unit / out["stress_samples_per_unit_strain"],
+    fpu = out.frames_per_unit_strain
+    return Schedule(t_end=config.flow.strain * unit, sample_dt=unit / out.stress_samples_per_unit_strain,
                     frame_dt=unit / fpu if fpu > 0 else 0.0, unit_time=unit, oscillatory=False, flow=flow)
 
 
-def _segment(cfg: dict[str, Any], index: int, rate: float | None, stress: float | None, strain: float | None,
+def _segment(config: Config, index: int, rate: float | None, stress: float | None, strain: float | None,
              duration: float | None, samples: int | None, label: str) -> Segment:
     """One segment: a rate or a stress (code units), a strain or a duration."""
-    out = cfg["output"]
-    per_unit = out["stress_samples_per_unit_strain"]
-    fpu = out["frames_per_unit_strain"]
+    out = config.output
+    per_unit = out.stress_samples_per_unit_strain
+    fpu = out.frames_per_unit_strain
     if stress is None:  # rate-controlled: a time clock, as steady shear
         flow = Flow(STEADY, float(rate))
         r = abs(rate)
@@ -293,33 +296,29 @@ def _segment(cfg: dict[str, Any], index: int, rate: float | None, stress: float 
     return Segment(flow, CLOCK_TIME, float(duration), step, frames, float(duration), label, index, None)
 
 
-def protocol_segments(cfg: dict[str, Any]) -> list[Segment]:
-    """The segments of a stress, reversal or sequence ``[flow]`` (stresses in code units,
-    :func:`rheodem.config.imposed_stress_unit`)."""
-    from rheodem.config import imposed_stress_unit
-
-    f = cfg["flow"]
-    kind = f["type"]
-    unit = imposed_stress_unit(cfg) if "output" in cfg else 1.0
-    if "output" not in cfg:  # Flow.from_config with the flow table alone: defaults for the spacing
-        from rheodem.config import SCHEMA
-
-        cfg = {**cfg, "output": {k: v.default for k, v in SCHEMA["output"].items()}}
+def protocol_segments(cfg: Config | dict[str, Any]) -> list[Segment]:
+    """The segments of a stress, reversal or sequence ``[flow]`` of a resolved configuration
+    (stresses in code units, :func:`rheodem.sections.imposed_stress_unit`; spacings from
+    ``[output]``)."""
+    config = as_config(cfg)
+    f = config.flow
+    kind = f.type
+    unit = imposed_stress_unit(config)
     if kind == "stress":
-        return [_segment(cfg, 0, None, f["shear_stress"] * unit, f["strain"], None, None, "stress")]
+        return [_segment(config, 0, None, f.shear_stress * unit, f.strain, None, None, "stress")]
     if kind == "reversal":
-        if f["shear_stress"] is not None:
-            s = f["shear_stress"] * unit
-            return [_segment(cfg, 0, None, s, f["pre_strain"], None, None, "forward"),
-                    _segment(cfg, 1, None, -s, f["strain"], None, None, "reversed")]
-        r = f["shear_rate"]
-        return [_segment(cfg, 0, r, None, f["pre_strain"], None, None, "forward"),
-                _segment(cfg, 1, -r, None, f["strain"], None, None, "reversed")]
+        if f.shear_stress is not None:
+            s = f.shear_stress * unit
+            return [_segment(config, 0, None, s, f.pre_strain, None, None, "forward"),
+                    _segment(config, 1, None, -s, f.strain, None, None, "reversed")]
+        r = f.shear_rate
+        return [_segment(config, 0, r, None, f.pre_strain, None, None, "forward"),
+                _segment(config, 1, -r, None, f.strain, None, None, "reversed")]
     if kind == "sequence":
         out = []
-        for k, s in enumerate(f["segments"]):
-            stress = None if s["shear_stress"] is None else s["shear_stress"] * unit
-            out.append(_segment(cfg, k, s["shear_rate"], stress, s["strain"], s["duration"], s["samples"],
-                                s["label"] or f"segment {k}"))
+        for k, s in enumerate(f.segments):
+            stress = None if s.shear_stress is None else s.shear_stress * unit
+            out.append(_segment(config, k, s.shear_rate, stress, s.strain, s.duration, s.samples,
+                                s.label or f"segment {k}"))
         return out
     raise ValueError(f"protocol_segments: [flow] type {kind!r} is not a segmented protocol")

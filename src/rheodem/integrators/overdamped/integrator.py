@@ -33,6 +33,7 @@ from rheodem.integrators.overdamped.heun import advance_heun
 from rheodem.integrators.samples import N_SAMPLE_COLS
 from rheodem.protocol.schedule import CLOCK_STRAIN, Segment
 from rheodem.model.state import State
+from rheodem.sections import IntegratorSection
 
 _WORK_NAMES = {W_STEPS: "steps", W_SOLVES: "solves", W_ITERS: "cg_iterations", W_RESID: "max_cg_residual",
                W_REBUILDS: "list_builds", W_VIOL: "coulomb_resolves", W_REJECTED: "rejected_steps",
@@ -52,8 +53,8 @@ class OverdampedIntegrator(Integrator):
 
     def __init__(self, cfg, system, flow, schedule):
         super().__init__(cfg, system, flow, schedule)
-        integ = cfg["integrator"]
-        self.scheme = integ["scheme"]
+        integ = self.config.integrator
+        self.scheme = integ.scheme
         self.ctl = self._control(integ)
         self.work_counters = np.zeros(N_WORK)
         segs = schedule.segments
@@ -67,11 +68,11 @@ class OverdampedIntegrator(Integrator):
         self.Uh = np.zeros((n, 6) if self._stressed else (0, 6))
         self._uh_ready = False
         rate0 = abs(flow.rate(0.0)) if not flow.is_stress else self._rate_estimate(segs[0])
-        if integ["adaptive"]:
-            self.dt_next = min(self.ctl[C_DT_MAX], integ["max_displacement"] / rate0) if rate0 > 0 \
+        if integ.adaptive:
+            self.dt_next = min(self.ctl[C_DT_MAX], integ.max_displacement / rate0) if rate0 > 0 \
                 else self.ctl[C_DT_MAX]
         else:
-            self.dt_next = integ["dt"]
+            self.dt_next = integ.dt
         self.dt_cur = self.dt_next
         if self.scheme == "heun_events":
             from rheodem.integrators.overdamped.events import EventsScheme
@@ -84,26 +85,26 @@ class OverdampedIntegrator(Integrator):
         suspension without pair stresses (an upper bound of the real one)."""
         return abs(seg.flow.amplitude) / (1.0 + 2.5 * self.system.phi)
 
-    def _control(self, integ: dict[str, Any], seg: Segment | None = None) -> np.ndarray:
+    def _control(self, integ: IntegratorSection, seg: Segment | None = None) -> np.ndarray:
         """The kernels' step-control vector (layout ``C_*``) of the run or of one segment."""
         c = np.zeros(N_CTL)
         sdt = self.schedule.sample_dt if seg is None else seg.sample_step
         if seg is not None and seg.clock == CLOCK_STRAIN:  # sample_step is a strain: a time from the rate
             rate = self._rate_estimate(seg)
             sdt = seg.sample_step / rate if rate > 0 else seg.sample_step
-        if integ["adaptive"]:
-            c[C_DISP] = integ["max_displacement"]
-            c[C_GAP] = integ["gap_fraction"]
-            c[C_STRAIN] = integ["max_strain_step"]
+        if integ.adaptive:
+            c[C_DISP] = integ.max_displacement
+            c[C_GAP] = integ.gap_fraction
+            c[C_STRAIN] = integ.max_strain_step
             c[C_DT_MAX] = sdt if seg is None or seg.clock != CLOCK_STRAIN else DT_MAX_VISCOSITY * sdt
             c[C_DT_MIN] = 1e-9 * sdt
-            c[C_TOL] = integ["error_tolerance"]
-            c[C_GAPTOL] = integ["gap_tolerance"]
+            c[C_TOL] = integ.error_tolerance
+            c[C_GAPTOL] = integ.gap_tolerance
         else:  # fixed step: every bound off, dt_max = dt_min = dt
             c[C_DISP] = c[C_GAP] = c[C_STRAIN] = c[C_TOL] = c[C_GAPTOL] = 1e300
-            c[C_DT_MAX] = c[C_DT_MIN] = integ["dt"]
-        c[C_RTOL] = integ["cg_tolerance"]
-        c[C_MAXITER] = integ["cg_max_iterations"]
+            c[C_DT_MAX] = c[C_DT_MIN] = integ.dt
+        c[C_RTOL] = integ.cg_tolerance
+        c[C_MAXITER] = integ.cg_max_iterations
         c[C_HEUN] = 0.0 if self.scheme == "euler" else 1.0
         return c
 
@@ -207,17 +208,17 @@ class OverdampedIntegrator(Integrator):
         return {name: float(self.work_counters[k]) for k, name in names.items()}
 
     def metadata(self) -> dict[str, Any]:
-        integ = self.cfg["integrator"]
+        integ = self.config.integrator
         w = self.work()
         solves = max(w["solves"], 1.0)
-        meta: dict[str, Any] = {"type": self.kind, "scheme": self.scheme, "adaptive": integ["adaptive"],
-                                "cg_tolerance": integ["cg_tolerance"]}
-        if integ["adaptive"]:
+        meta: dict[str, Any] = {"type": self.kind, "scheme": self.scheme, "adaptive": integ.adaptive,
+                                "cg_tolerance": integ.cg_tolerance}
+        if integ.adaptive:
             keys = ("error_tolerance", "gap_fraction", "max_strain_step") if self.scheme == "heun_events" \
                 else ("max_displacement", "gap_fraction", "max_strain_step")
-            meta["step_control"] = {k: integ[k] for k in keys}
+            meta["step_control"] = {k: getattr(integ, k) for k in keys}
         else:
-            meta["dt"] = integ["dt"]
+            meta["dt"] = integ.dt
         meta.update({k: (int(v) if k not in ("max_cg_residual", "max_landing_step_mismatch") else v)
                      for k, v in w.items()})
         meta["cg_iterations_per_solve"] = w["cg_iterations"] / solves

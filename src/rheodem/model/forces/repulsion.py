@@ -13,9 +13,12 @@ Stresslet ``F r``. Units: F_r [mu_f a^2 / time].
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba as nb
 import numpy as np
+
+from rheodem.sections import Config, as_config, reference_rate
 
 
 @nb.njit(cache=True, inline="always")
@@ -25,17 +28,27 @@ def repulsion_magnitude(h, abar, f_r, kappa):
     return -f_r * np.exp(-kappa * he) * abar
 
 
-def repulsion_force_scale(repulsion: dict | None, sr_prefactor: float, reference_rate: float) -> float:
+def repulsion_force_scale(repulsion: Any, sr_prefactor: float, reference_rate: float) -> float:
     """F_r [force] of a resolved ``[repulsion]`` table: given (``force``), or from
     Sr_repl = b gamma_dot_ref / F_r with b = 6 pi mu a^2 c (``sr``); 0 when repulsion is off.
 
     Args:
-        repulsion: the ``[repulsion]`` table (``None``: off).
+        repulsion: the ``[repulsion]`` section (:class:`rheodem.sections.RepulsionSection`;
+            ``None``: off).
         sr_prefactor: c of b = 6 pi mu a^2 c (``[groups] sr_prefactor``, 1e-3).
         reference_rate: gamma_dot (SS) or gamma0 omega (OS) [1/time].
     """
     if repulsion is None:
         return 0.0
-    if repulsion["force"] is not None:
-        return float(repulsion["force"])
-    return 6.0 * math.pi * sr_prefactor * reference_rate / repulsion["sr"]
+    if repulsion.force is not None:
+        return float(repulsion.force)
+    return 6.0 * math.pi * sr_prefactor * reference_rate / repulsion.sr
+
+
+def repulsion_force(cfg: Config | dict[str, Any]) -> float:
+    """F_r [force] of a resolved configuration (0 without repulsion): ``[repulsion]``,
+    ``[groups] sr_prefactor`` and the reference rate of ``[flow]``."""
+    config = as_config(cfg)
+    if config.repulsion is None:
+        return 0.0
+    return repulsion_force_scale(config.repulsion, config.groups.sr_prefactor, reference_rate(config))
