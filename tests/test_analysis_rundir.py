@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from analysis_helpers import CONTRIBUTIONS, RunSpec, os_stress_rows, write_run
-from rheodem.analysis.rheology import OscillatoryShearRheology, summarize_run
+from rheodem.analysis.rheology import OscillatoryShearRheology
+from rheodem.analysis.summary import summarize_run
 from rheodem.analysis.rundir import RunDir, RunDirError
 
 

@@ -235,7 +235,8 @@ def test_reversal_and_sequence_analysis(tmp_path):
 
 
 def test_flow_curve_figure_draws_stress_and_rate_cases(tmp_path):
-    from rheodem.figures.sweep import figure_flow_curve, flow_curve_series
+    from rheodem.figures.sweep import figure_flow_curve
+    from rheodem.sweep.series import flow_curve_series
 
     rows = [{"case": "a", "sweep": "s", "status": "finished", "flow": "stress", "shear_stress": 0.1, "rate": 0.01,
              "rate_err": 0.001, "eta_r": 10.0, "eta_r_err": 0.5, "flow.shear_stress": 0.1},

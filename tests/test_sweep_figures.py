@@ -11,9 +11,10 @@ from scipy import stats
 
 from rheodem.cli import main
 from rheodem.sweep.collect import CycleTable, write_cycle_tables, write_tables
-from rheodem.figures.sweep import (CYCLE_FIGURES, FIGURES, FigureError, case_cycle_series, case_kind,
-                                   fit_power_law, relative_rate, series_key, slopes_vs_cycles, transient_collapses,
-                                   viscosity_at_cycles, viscosity_series)
+from rheodem.figures.sweep import CYCLE_FIGURES, FIGURES, FigureError
+from rheodem.sweep.cycle_series import case_cycle_series, slopes_vs_cycles, transient_collapses, viscosity_at_cycles
+from rheodem.sweep.series import fit_power_law, series_key, viscosity_series
+from rheodem.sweep.tables import case_kind, relative_rate
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

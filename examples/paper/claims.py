@@ -21,16 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.figures.sweep import (
-    _is_os,
-    case_cycle_series,
-    case_kind,
-    fit_power_law,
-    load_tables,
-    relative_rate,
-    series_key,
-    viscosity_at_cycles,
-)
+from rheodem.sweep.cycle_series import case_cycle_series, viscosity_at_cycles
+from rheodem.sweep.series import fit_power_law, load_tables, series_key
+from rheodem.sweep.tables import _is_os, case_kind, relative_rate
 
 KINDS = ("repulsive", "adhesive")
 
@@ -117,7 +110,7 @@ def oscillatory_slopes(rows, cycles, ns=(40, 400)) -> list[dict[str, Any]]:
 def slope_vs_n(rows, cycles, ns=(10, 20, 30, 40, 60, 100, 150, 200)) -> list[dict[str, Any]]:
     """Two-regime slope of |eta*| vs Sr of each OS series after n cycles (where the whole series
     has a value): does the paper's +-1/5 hold, and at which run lengths."""
-    from rheodem.figures.sweep import slopes_vs_cycles
+    from rheodem.sweep.cycle_series import slopes_vs_cycles
 
     out = []
     for s in slopes_vs_cycles(rows, cycles, ns=list(ns)):
@@ -222,7 +215,7 @@ def transients(rows, cycles, window: int = 10) -> list[dict[str, Any]]:
     """Collapse of eta*(n) per group (series differing in gamma0 and force only) onto
     n Sr^alpha gamma0^beta: exponents with 95 % bootstrap intervals, quality Q against its noise
     floor and against the plain variables n, n/Sr, n*Sr, and the long-time values reached."""
-    from rheodem.figures.sweep import transient_collapses
+    from rheodem.sweep.cycle_series import transient_collapses
 
     out = []
     for label, g, tc in transient_collapses(rows, cycles, window=window, n_bootstrap=100):

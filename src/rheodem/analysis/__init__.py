@@ -29,7 +29,7 @@ _EXPORTS = {
     "power_law_fit": "statistics", "statistical_inefficiency": "statistics",
     "BlockAverage": "statistics", "Plateau": "statistics", "PowerLawFit": "statistics",
     "RunDir": "rundir", "RunDirError": "rundir", "Snapshot": "rundir",
-    "SteadyShearRheology": "rheology", "OscillatoryShearRheology": "rheology", "summarize_run": "rheology",
+    "SteadyShearRheology": "rheology", "OscillatoryShearRheology": "rheology", "summarize_run": "summary",
     "GapDistribution": "microstructure", "Fabric": "microstructure", "ContactStatistics": "microstructure",
     "MeanSquareDisplacement": "microstructure", "Pairs": "microstructure", "pairs_of": "microstructure",
     "adhesive_force_scale": "microstructure", "relative_shear_rate": "microstructure",

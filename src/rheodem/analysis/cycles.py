@@ -6,7 +6,7 @@
 - :class:`CycleViscosity` -- for every whole cycle n (1-based) of gamma(t) = g0 sin wt:
   eta'_n, eta''_n, |eta*|_n and the eta' part of each stress contribution, with the
   same integrals as :class:`~rheodem.analysis.rheology.OscillatoryShearRheology`
-  (trapezoid on the actual sample times, :func:`~rheodem.analysis.rheology.cycle_integrals`),
+  (trapezoid on the actual sample times, :func:`~rheodem.analysis.statistics.cycle_integrals`),
   but only the first harmonic, so a log of 10^6 samples costs ~0.1 s and little memory.
 
 Contributions (``sxy_<c>`` columns of ``stress.csv``, each the symmetrised xy part, so
@@ -23,7 +23,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from rheodem.analysis.base import Compute, computed_property
-from rheodem.analysis.rheology import cycle_integrals
+from rheodem.analysis.statistics import cycle_integrals
 
 __all__ = ["read_stress_columns", "CycleViscosity", "CYCLE_CONTRIBUTIONS", "STRESS_COLUMNS_NEEDED"]
 

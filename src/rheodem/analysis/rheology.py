@@ -23,10 +23,10 @@ from typing import Mapping
 import numpy as np
 
 from rheodem.analysis.base import Compute, computed_property
-from rheodem.analysis.statistics import BlockAverage, Plateau, block_average, detect_transient, plateau
+from rheodem.analysis.statistics import (BlockAverage, Plateau, block_average, cycle_integrals, detect_transient,
+                                         oscillatory_plateaus, plateau)
 
-__all__ = ["Share", "SteadyShearRheology", "OscillatoryShearRheology", "cycle_integrals", "oscillatory_plateaus",
-           "summarize_run"]
+__all__ = ["Share", "SteadyShearRheology", "OscillatoryShearRheology", "cycle_integrals", "oscillatory_plateaus"]
 
 _CONTRIB = ("stokes", "lubrication", "contact_normal", "contact_tangential", "repulsion", "attraction")
 
@@ -55,46 +55,6 @@ class Share:
     value: float
     err: float
     share: float
-
-
-def oscillatory_plateaus(eta1: np.ndarray, eta2: np.ndarray, gamma_tot: np.ndarray,
-                         window: int) -> tuple[Plateau, Plateau]:
-    """Plateaus of the per-cycle eta' and eta'' over the trailing ``window`` cycles, each with
-    its drift test at the 97.5 % level, so that "both steady" keeps ~95 % overall (Bonferroni).
-
-    This is the steady-state test of ``rheodem analyze`` and of ``[flow] until_steady``.
-    """
-    p1 = plateau(eta1, x=gamma_tot, window=window, level=0.975)
-    p2 = plateau(eta2, x=gamma_tot, window=window, level=0.975)
-    return p1, p2
-
-
-def cycle_integrals(t: np.ndarray, f: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Trapezoid integrals of sampled ``f(t)`` over ``[edges[m], edges[m+1]]``.
-
-    Samples need not be uniform; a boundary between samples is inserted with the
-    linearly interpolated value (so the result is the trapezoid rule on the samples
-    plus the boundary points). ``f`` may be ``(n,)`` or ``(n, k)``.
-
-    Args:
-        t: ``(n,)`` increasing sample times [time].
-        f: samples of the integrand.
-        edges: ``(m + 1,)`` increasing boundaries within ``[t[0], t[-1]]``.
-
-    Returns:
-        ``(m,)`` or ``(m, k)`` integrals [f x time].
-    """
-    t = np.asarray(t, dtype=np.float64)
-    f = np.asarray(f, dtype=np.float64)
-    dt = np.diff(t)
-    seg = 0.5 * dt.reshape((-1,) + (1,) * (f.ndim - 1)) * (f[1:] + f[:-1])
-    big_f = np.concatenate([np.zeros((1,) + f.shape[1:]), np.cumsum(seg, axis=0)])
-    e = np.asarray(edges, dtype=np.float64)
-    k = np.clip(np.searchsorted(t, e, side="right") - 1, 0, t.size - 2)
-    w = ((e - t[k]) / (t[k + 1] - t[k])).reshape((-1,) + (1,) * (f.ndim - 1))
-    fb = f[k] + w * (f[k + 1] - f[k])
-    fe = big_f[k] + 0.5 * (e - t[k]).reshape(w.shape) * (f[k] + fb)
-    return np.diff(fe, axis=0)
 
 
 # --------------------------------------------------------------------------- steady
@@ -439,37 +399,3 @@ class OscillatoryShearRheology(Compute):
         lo, hi = self._edges[m], self._edges[m + 1]
         sel = (self._t >= lo - 1e-12 * hi) & (self._t <= hi + 1e-12 * hi)
         return self._strain[sel], self._rate[sel], self._sxy[sel]
-
-
-def summarize_run(run_dir, window: int = 10) -> str:
-    """One-line rheology summary of a run directory from its stress log (no trajectory).
-
-    SS: ``eta_r`` with its block-averaged error after the automatic transient; OS:
-    ``eta'``, ``eta''`` and ``|eta*|`` over the last ``window`` cycles. Used by
-    ``rheodem run`` at the end of a run; problems (e.g. no whole cycle yet) are
-    reported in the returned text rather than raised.
-    """
-    from rheodem.analysis.rundir import RunDir, RunDirError
-
-    try:
-        run = RunDir(run_dir)
-        steady_txt = lambda ok: "steady" if ok else "NOT steady (drifting)"  # noqa: E731
-        if run.oscillatory:
-            o = OscillatoryShearRheology(run.strain_amplitude, run.angular_frequency, window=window)
-            o.compute(run.stress)
-            p1, p2, ps = o.eta_prime_plateau, o.eta_double_prime_plateau, o.eta_star_plateau
-            return (f"{run.path}: |eta*| = {ps.mean:.4g} ± {ps.err:.2g}, eta' = {p1.mean:.4g} ± {p1.err:.2g}, "
-                    f"eta'' = {p2.mean:.4g} ± {p2.err:.2g} (last {o.window_cycles} of {o.n_cycles} cycles, "
-                    f"{steady_txt(o.steady)})")
-        if run.segmented:  # one viscosity per segment: the rows of a reversal or a creep do not mix
-            from rheodem.analysis.protocol import SegmentStatistics
-
-            res = SegmentStatistics(run.segment_meta).compute(run.stress).results
-            parts = [f"{r.label} " + (f"eta_r = {r.eta_r:.4g} ± {r.eta_r_err:.2g}" if r.eta_r is not None
-                                      else f"mean rate {r.mean_rate:.4g}") for r in res]
-            return f"{run.path}: " + "; ".join(parts)
-        s = SteadyShearRheology().compute(run.stress)
-        return (f"{run.path}: eta_r = {s.eta_r.mean:.4g} ± {s.eta_r.err:.2g} (strain {s.discarded_strain:.3g} "
-                f"to {s.strain[-1]:.3g}, {steady_txt(s.steady)})")
-    except (RunDirError, ValueError, KeyError) as exc:
-        return f"{run_dir}: no rheology summary ({exc})"

@@ -39,6 +39,8 @@ __all__ = [
     "detect_transient",
     "plateau",
     "power_law_fit",
+    "cycle_integrals",
+    "oscillatory_plateaus",
 ]
 
 
@@ -402,3 +404,44 @@ def power_law_fit(x, y, yerr=None, xmin: float | None = None, xmax: float | None
         ci = (math.nan, math.nan)
     pref = 10.0**inter
     return PowerLawFit(slope, serr, ci, pref, int(n), float(r2), pref * math.log(10.0) * ierr)
+
+
+# --------------------------------------------------------------------------- cycles
+def oscillatory_plateaus(eta1: np.ndarray, eta2: np.ndarray, gamma_tot: np.ndarray,
+                         window: int) -> tuple[Plateau, Plateau]:
+    """Plateaus of the per-cycle eta' and eta'' over the trailing ``window`` cycles, each with
+    its drift test at the 97.5 % level, so that "both steady" keeps ~95 % overall (Bonferroni).
+
+    This is the steady-state test of ``rheodem analyze`` and of ``[flow] until_steady``.
+    """
+    p1 = plateau(eta1, x=gamma_tot, window=window, level=0.975)
+    p2 = plateau(eta2, x=gamma_tot, window=window, level=0.975)
+    return p1, p2
+
+
+def cycle_integrals(t: np.ndarray, f: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Trapezoid integrals of sampled ``f(t)`` over ``[edges[m], edges[m+1]]``.
+
+    Samples need not be uniform; a boundary between samples is inserted with the
+    linearly interpolated value (so the result is the trapezoid rule on the samples
+    plus the boundary points). ``f`` may be ``(n,)`` or ``(n, k)``.
+
+    Args:
+        t: ``(n,)`` increasing sample times [time].
+        f: samples of the integrand.
+        edges: ``(m + 1,)`` increasing boundaries within ``[t[0], t[-1]]``.
+
+    Returns:
+        ``(m,)`` or ``(m, k)`` integrals [f x time].
+    """
+    t = np.asarray(t, dtype=np.float64)
+    f = np.asarray(f, dtype=np.float64)
+    dt = np.diff(t)
+    seg = 0.5 * dt.reshape((-1,) + (1,) * (f.ndim - 1)) * (f[1:] + f[:-1])
+    big_f = np.concatenate([np.zeros((1,) + f.shape[1:]), np.cumsum(seg, axis=0)])
+    e = np.asarray(edges, dtype=np.float64)
+    k = np.clip(np.searchsorted(t, e, side="right") - 1, 0, t.size - 2)
+    w = ((e - t[k]) / (t[k + 1] - t[k])).reshape((-1,) + (1,) * (f.ndim - 1))
+    fb = f[k] + w * (f[k + 1] - f[k])
+    fe = big_f[k] + 0.5 * (e - t[k]).reshape(w.shape) * (f[k] + fb)
+    return np.diff(fe, axis=0)

@@ -6,7 +6,10 @@ the plateau window (:mod:`rheodem.analysis.microstructure`,
 :mod:`rheodem.analysis.clusters`) with one pair search per frame, and offers the
 result as a JSON-ready dict (:meth:`RunAnalysis.to_dict`) and as readable text
 (:meth:`RunAnalysis.format`). :func:`analyze_run` is the one-line entry point used
-by ``rheodem analyze``.
+by ``rheodem analyze``; :func:`summarize_run` the one line ``rheodem run`` prints at the end
+(stress log only).
+
+(Over 500 lines: one concern, the summary of one run, in its two forms.)
 
 Plateau window: OS -- the last ``window`` whole cycles (default 10) of the stress log,
 and the frames written from the start of that window on; SS -- the samples after the
@@ -32,7 +35,7 @@ from rheodem.analysis.protocol import SegmentStatistics
 from rheodem.analysis.rheology import OscillatoryShearRheology, SteadyShearRheology
 from rheodem.analysis.rundir import RunDir, RunDirError, Snapshot
 
-__all__ = ["RunAnalysis", "analyze_run"]
+__all__ = ["RunAnalysis", "analyze_run", "summarize_run"]
 
 
 def _f(x: Any) -> float | None:
@@ -505,3 +508,33 @@ class RunAnalysis(Compute):
 def analyze_run(path: str | Path | RunDir, **settings: Any) -> RunAnalysis:
     """Analyse a run directory; ``settings`` are those of :class:`RunAnalysis`."""
     return RunAnalysis(**settings).compute(path)
+
+
+def summarize_run(run_dir, window: int = 10) -> str:
+    """One-line rheology summary of a run directory from its stress log (no trajectory).
+
+    SS: ``eta_r`` with its block-averaged error after the automatic transient; OS:
+    ``eta'``, ``eta''`` and ``|eta*|`` over the last ``window`` cycles. Used by
+    ``rheodem run`` at the end of a run; problems (e.g. no whole cycle yet) are
+    reported in the returned text rather than raised.
+    """
+    try:
+        run = RunDir(run_dir)
+        steady_txt = lambda ok: "steady" if ok else "NOT steady (drifting)"  # noqa: E731
+        if run.oscillatory:
+            o = OscillatoryShearRheology(run.strain_amplitude, run.angular_frequency, window=window)
+            o.compute(run.stress)
+            p1, p2, ps = o.eta_prime_plateau, o.eta_double_prime_plateau, o.eta_star_plateau
+            return (f"{run.path}: |eta*| = {ps.mean:.4g} ± {ps.err:.2g}, eta' = {p1.mean:.4g} ± {p1.err:.2g}, "
+                    f"eta'' = {p2.mean:.4g} ± {p2.err:.2g} (last {o.window_cycles} of {o.n_cycles} cycles, "
+                    f"{steady_txt(o.steady)})")
+        if run.segmented:  # one viscosity per segment: the rows of a reversal or a creep do not mix
+            res = SegmentStatistics(run.segment_meta).compute(run.stress).results
+            parts = [f"{r.label} " + (f"eta_r = {r.eta_r:.4g} ± {r.eta_r_err:.2g}" if r.eta_r is not None
+                                      else f"mean rate {r.mean_rate:.4g}") for r in res]
+            return f"{run.path}: " + "; ".join(parts)
+        s = SteadyShearRheology().compute(run.stress)
+        return (f"{run.path}: eta_r = {s.eta_r.mean:.4g} ± {s.eta_r.err:.2g} (strain {s.discarded_strain:.3g} "
+                f"to {s.strain[-1]:.3g}, {steady_txt(s.steady)})")
+    except (RunDirError, ValueError, KeyError) as exc:
+        return f"{run_dir}: no rheology summary ({exc})"

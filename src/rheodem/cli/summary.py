@@ -10,7 +10,7 @@ def print_summary(run_dir: Path, quiet: bool = False) -> None:
     """Print the measured viscosity (SS) or complex viscosity (OS) of a finished run."""
     meta = json.loads((run_dir / "run.json").read_text())
     try:
-        from rheodem.analysis.rheology import summarize_run  # issue-4 analysis, when present
+        from rheodem.analysis.summary import summarize_run  # issue-4 analysis, when present
     except ImportError:
         summarize_run = None
     if summarize_run is not None:

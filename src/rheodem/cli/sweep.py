@@ -190,7 +190,8 @@ def collect_main(args: argparse.Namespace) -> int:
 
 def figure_main(args: argparse.Namespace) -> int:
     """Entry of ``rheodem figure``."""
-    from rheodem.figures.sweep import CYCLE_FIGURES, FIGURES, FigureError, load_rows, load_tables
+    from rheodem.figures.sweep import CYCLE_FIGURES, FIGURES, FigureError
+    from rheodem.sweep.series import load_rows, load_tables
 
     try:
         first = Path(args.sources[0])

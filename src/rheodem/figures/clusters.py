@@ -22,7 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.figures.sweep import FigureError, _is_os, _save, case_kind, load_rows, relative_rate
+from rheodem.figures.base import _save
+from rheodem.sweep.series import FigureError, load_rows
+from rheodem.sweep.tables import _is_os, case_kind, relative_rate
 
 __all__ = ["ClusterCase", "cluster_cases", "figure_clusters"]
 

@@ -87,7 +87,7 @@ class SteadyStateMonitor:
     def is_steady(self) -> bool:
         """The drift test of ``rheodem analyze`` over the trailing window."""
         if self.oscillatory:
-            from rheodem.analysis.rheology import oscillatory_plateaus
+            from rheodem.analysis.statistics import oscillatory_plateaus
 
             n = len(self.eta1)
             if n < self.window:
