@@ -98,13 +98,16 @@ def register(subparsers) -> None:
 
 
 def _list_cases(spec, sweep_dir: Path) -> None:
-    from rheodem.sweep.execute import case_directory, inspect_case
+    from rheodem.sweep.execute import inspect_case
+    from rheodem.sweep.identity import find_case_dir
 
     print(f"sweep {spec.name}: {len(spec.cases)} cases -> {sweep_dir}")
     for case in spec.cases:
-        d = case_directory(sweep_dir, case.hash)
-        state = inspect_case(d, case.config) if d.exists() else "new"
-        print(f"  {case.hash}  {state:<9s} {case.label()}")
+        d = find_case_dir(sweep_dir, case)
+        state = inspect_case(d, case.config, identity=case.identity) if d.exists() else "new"
+        older = f"  (in {d.name}, named by an older rheodem: renamed when the sweep runs)" if d.name != case.hash \
+            else ""
+        print(f"  {case.hash}  {state:<9s} {case.label()}{older}")
 
 
 def sweep_main(args: argparse.Namespace) -> int:

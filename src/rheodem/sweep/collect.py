@@ -7,6 +7,9 @@
 - the swept parameters under their dotted keys (``repulsion.sr``, ``system.seed``, ...);
 - the derived groups of ``run.json`` (``stokes_number``, ``repulsion_force``, ...;
   computed from the configuration when the run never started);
+- ``n_particles``, ``volume_fraction`` and ``size_ratio`` (largest / smallest radius) of the
+  case: from ``run.json``, or before the run from the file of ``[system] configuration``
+  (a configuration file's case is not labelled with the defaults of the keys it replaces);
 - for finished cases, the fields of ``rheodem analyze --json``
   (:meth:`rheodem.analysis.summary.RunAnalysis.to_dict`) under the same names: scalars
   as they are (``flow``, ``eta_r``, ``eta_star``, ``sr_repl``, ``sr_attr``,
@@ -207,6 +210,30 @@ def _groups(case_dir: Path, config: dict[str, Any] | None) -> dict[str, Any]:
         return {}
 
 
+def _system(meta: dict[str, Any] | None, config: dict[str, Any] | None) -> dict[str, Any]:
+    """``n_particles``, ``volume_fraction`` and ``size_ratio`` (largest / smallest radius) of a case:
+    from ``run.json`` once the run started, else from the configuration file of
+    ``[system] configuration`` (not the defaults of the keys it replaces), else from ``[system]``."""
+    system = (meta or {}).get("system")
+    if isinstance(system, dict) and system.get("radii_species"):
+        radii = [float(r) for r in system["radii_species"]]
+        return {"n_particles": system.get("n_particles"), "volume_fraction": system.get("volume_fraction"),
+                "size_ratio": max(radii) / min(radii)}
+    sysc = (config or {}).get("system") or {}
+    if sysc.get("configuration"):
+        from rheodem.model.system import initial_packing
+
+        try:
+            packing = initial_packing(config)
+        except (OSError, ValueError, KeyError, TypeError):
+            return {"n_particles": None, "volume_fraction": None, "size_ratio": None}
+        radii = packing.radii
+        return {"n_particles": int(radii.size), "volume_fraction": float(packing.volume_fraction),
+                "size_ratio": float(radii.max() / radii.min())}
+    return {"n_particles": sysc.get("n_particles"), "volume_fraction": sysc.get("volume_fraction"),
+            "size_ratio": sysc.get("size_ratio")}
+
+
 def _error(case_dir: Path) -> str | None:
     for name in (OUTCOME_FILE, "run.json"):
         doc = _read_json(case_dir / name)
@@ -298,6 +325,7 @@ def _collect(sweep_dir: str | Path, *, window: int | None, max_frames: int | Non
         row["error"] = _error(d) if row["status"] == "failed" else None
         row.update(case.get("params") or {})
         row.update(_groups(d, config))
+        row.update(_system(meta, config))
         flow = ((config or (meta or {}).get("config") or {}).get("flow") or {})
         oscillatory = flow.get("type") == "oscillatory"
         row["n_cycles_run"] = None

@@ -60,6 +60,7 @@ from typing import IO, Any, Callable
 from rheodem.storage.checkpoint import CHECKPOINT_FILES, CheckpointStore
 from rheodem.storage.runlock import RunLock, RunLockError, lock_status
 from rheodem.storage.safeio import OutputError, output_error
+from rheodem.sweep.identity import LegacyCaseError, adopt_legacy_cases, recorded_matches
 from rheodem.sweep.spec import Case, SweepError, SweepSpec, canonical_json
 
 __all__ = ["CASE_FILE", "OUTCOME_FILE", "STATUS_FILE", "RUN_FILES", "SweepResult", "SweepProgress",
@@ -112,19 +113,23 @@ def prepare_case(sweep_dir: str | Path, case: Case, spec: SweepSpec | None = Non
     """Create the case directory and write ``case.json``; returns the directory.
 
     Raises:
-        SweepError: the directory already holds a case of a different configuration
-            (impossible unless files were edited or moved by hand).
+        SweepError: the directory already holds a different case (impossible unless files
+            were edited or moved by hand).
     """
     d = case_directory(sweep_dir, case.hash)
     d.mkdir(parents=True, exist_ok=True)
     path = d / CASE_FILE
     old = _read_json(path)
-    if old is not None and canonical_json(old.get("config")) != canonical_json(case.config):
+    if old is not None and ("identity" in old and canonical_json(old["identity"]) != canonical_json(case.identity)
+                            or "identity" not in old
+                            and not recorded_matches(old.get("config"), case.config, case.identity)):
         raise SweepError(f"{d}: holds a case of a different configuration; refusing to mix results")
     doc = {
         "hash": case.hash,
         "index": case.index,
         "params": case.params,
+        "identity": case.identity,
+        "legacy_hash": (old or {}).get("legacy_hash"),
         "config": case.config,
         "sweep": None if spec is None else spec.name,
         "sweep_file": None if spec is None else str(spec.path),
@@ -135,13 +140,18 @@ def prepare_case(sweep_dir: str | Path, case: Case, spec: SweepSpec | None = Non
     return d
 
 
-def inspect_case(case_dir: str | Path, config: dict[str, Any] | None = None, *, check_lock: bool = False) -> str:
+def inspect_case(case_dir: str | Path, config: dict[str, Any] | None = None, *, check_lock: bool = False,
+                 identity: dict[str, Any] | None = None) -> str:
     """State of a case directory.
 
     Args:
         case_dir: the case directory.
-        config: the case's resolved configuration (None: not compared).
+        config: the case's resolved configuration (None: not compared). The run of
+            ``run.json`` is the case's when its configuration matches
+            (:func:`rheodem.sweep.identity.recorded_matches`, with the user-set keys of
+            ``case.json``: a run of an older version lacks only keys added since).
         check_lock: also report ``"running"`` when a live process holds its ``run.lock``.
+        identity: the case's user-set keys (default: from its ``case.json``).
 
     Returns:
         ``"finished"``, ``"running"`` (only with ``check_lock``), ``"resume"`` (has a
@@ -152,7 +162,8 @@ def inspect_case(case_dir: str | Path, config: dict[str, Any] | None = None, *, 
     """
     d = Path(case_dir)
     meta = _read_json(d / "run.json")
-    if meta is not None and config is not None and canonical_json(meta.get("config")) != canonical_json(config):
+    if meta is not None and config is not None and not recorded_matches(
+            meta.get("config"), config, identity or (_read_json(d / CASE_FILE) or {}).get("identity")):
         return "conflict"
     if meta is not None and meta.get("status") == "finished":
         return "finished"
@@ -545,6 +556,10 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
     sweep_dir.mkdir(parents=True, exist_ok=True)
     (sweep_dir / "cases").mkdir(exist_ok=True)
     result = SweepResult(sweep_dir=sweep_dir.resolve())
+    try:  # directories of an older version's identities: renamed, their runs kept
+        adopt_legacy_cases(sweep_dir, spec.cases)
+    except LegacyCaseError as exc:
+        raise SweepError(str(exc)) from exc
     todo: list[Case] = []
     for case in spec.cases:
         d = prepare_case(sweep_dir, case, spec)

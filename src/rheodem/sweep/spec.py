@@ -19,30 +19,28 @@ combination times every zip row (grid keys vary slowest, the zip row fastest); w
 neither table the sweep is the base case alone.
 
 Each case is validated with :func:`rheodem.config.resolve_config` when the sweep is
-loaded, so a bad value stops the sweep before any work starts. Its identity is
-:func:`config_hash`: the first 12 hex digits of the SHA-256 of the canonical JSON of
-the *resolved* configuration (defaults filled in, ``system.configuration`` an
-absolute path). Equal configurations -- however they were written -- get the same
-directory ``SWEEP_DIR/cases/<hash>/``; different ones never share one.
+loaded, so a bad value stops the sweep before any work starts. Its identity
+(``Case.hash``, the directory ``SWEEP_DIR/cases/<hash>/``) is what the user set -- the
+base file with the sweep's values, normalised -- not the installed version's defaults
+(:mod:`rheodem.sweep.identity`): a release that adds a key with a default changes no
+identity, and directories named by 0.2.0 (the hash of the resolved configuration,
+:func:`config_hash`, kept as ``Case.legacy_hash``) are recognised. Two cases that resolve
+to the same configuration are refused.
 """
 
 from __future__ import annotations
 
 import hashlib
 import itertools
-import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from rheodem.config import SCHEMA, ConfigError, read_toml, resolve_config, with_overrides
+from rheodem.sweep.identity import HASH_LENGTH, canonical_json, identity_hash, user_config
 
 __all__ = ["SweepError", "Case", "SweepSpec", "load_sweep", "expand", "config_hash", "canonical_json",
            "default_sweep_dir", "HASH_LENGTH"]
-
-#: Hex digits of the SHA-256 kept in a case's directory name.
-HASH_LENGTH = 12
 
 _TOP_KEYS = ("base", "description", "grid", "zip")
 
@@ -51,30 +49,9 @@ class SweepError(ValueError):
     """A sweep file is malformed, or one of its cases is not a valid configuration."""
 
 
-def _json_default(o: Any) -> Any:
-    if hasattr(o, "item"):  # numpy scalars
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-def canonical_json(obj: Any) -> str:
-    """Canonical JSON text: sorted keys, no whitespace, non-finite floats as strings."""
-
-    def clean(x: Any) -> Any:
-        if isinstance(x, dict):
-            return {str(k): clean(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [clean(v) for v in x]
-        if isinstance(x, float) and not math.isfinite(x):
-            return repr(x)
-        return x
-
-    return json.dumps(clean(obj), sort_keys=True, separators=(",", ":"), ensure_ascii=True,
-                      default=_json_default)
-
-
 def config_hash(cfg: dict[str, Any]) -> str:
-    """Identity of a resolved configuration: SHA-256 of :func:`canonical_json`, first 12 hex digits."""
+    """rheodem 0.2.0's case identity: SHA-256 of the :func:`canonical_json` of the *resolved*
+    configuration, first 12 hex digits (``Case.legacy_hash``; see :mod:`rheodem.sweep.identity`)."""
     return hashlib.sha256(canonical_json(cfg).encode("ascii")).hexdigest()[:HASH_LENGTH]
 
 
@@ -86,13 +63,20 @@ class Case:
         index: position in the sweep's expansion order (0-based).
         params: the swept values, ``{"section.key": value}`` in sweep-file order.
         config: the resolved configuration (nested dict, as in ``run.json``).
-        hash: :func:`config_hash` of ``config``; the case directory's name.
+        hash: the case identity, :func:`rheodem.sweep.identity.identity_hash` of ``identity``;
+            the case directory's name.
+        identity: what the user set (base file and sweep values, normalised:
+            :func:`rheodem.sweep.identity.user_config`).
+        legacy_hash: :func:`config_hash` of ``config``, the name rheodem 0.2.0 gave the
+            directory.
     """
 
     index: int
     params: dict[str, Any]
     config: dict[str, Any]
     hash: str
+    identity: dict[str, Any] = field(default_factory=dict)
+    legacy_hash: str = ""
 
     def label(self) -> str:
         """Short human-readable description: ``key=value`` of the swept parameters."""
@@ -209,12 +193,14 @@ def expand(base_raw: dict[str, Any], grid: dict[str, list[Any]], zip_: dict[str,
             except ConfigError as exc:
                 label = " ".join(f"{k}={v}" for k, v in params.items()) or "base case"
                 raise SweepError(f"case {len(cases)} ({label}): {exc}") from exc
-            h = config_hash(cfg)
-            case = Case(index=len(cases), params=params, config=cfg, hash=h)
-            if h in seen:
-                raise SweepError(f"cases {seen[h].index} ({seen[h].label()}) and {case.index} ({case.label()}) "
-                                 f"resolve to the same configuration (hash {h})")
-            seen[h] = case
+            user = user_config(base_raw, params, base_dir)
+            legacy = config_hash(cfg)
+            case = Case(index=len(cases), params=params, config=cfg, hash=identity_hash(user), identity=user,
+                        legacy_hash=legacy)
+            if legacy in seen:
+                raise SweepError(f"cases {seen[legacy].index} ({seen[legacy].label()}) and {case.index} "
+                                 f"({case.label()}) resolve to the same configuration (hash {legacy})")
+            seen[legacy] = case
             cases.append(case)
     return cases
 

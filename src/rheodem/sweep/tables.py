@@ -152,7 +152,8 @@ class CycleTable:
             const["kind"].append(case_kind(row))
             const["strain_amplitude"].append(flow.get("strain_amplitude"))
             const["angular_frequency"].append(flow.get("angular_frequency"))
-            const["size_ratio"].append(((cfg.get("system") or {}).get("size_ratio")))
+            ratio = row.get("size_ratio")  # from the configuration file for a file's case
+            const["size_ratio"].append(ratio if ratio is not None else (cfg.get("system") or {}).get("size_ratio"))
             const["sr_repl"].append(row.get("sr_repl"))
             const["sr_attr"].append(row.get("sr_attr"))
         cols: dict[str, np.ndarray] = {}
