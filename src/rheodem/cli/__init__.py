@@ -16,6 +16,7 @@ import sys
 COMMANDS: dict[str, str] = {
     "run": "rheodem.cli.run",
     "info": "rheodem.cli.info",
+    "schema": "rheodem.cli.schema",
     "analyze": "rheodem.cli.analyze",
     "report": "rheodem.cli.analyze",
     "experiment": "rheodem.cli.experiment",
