@@ -98,7 +98,7 @@ def register(subparsers) -> None:
 
 
 def _list_cases(spec, sweep_dir: Path) -> None:
-    from rheodem.sweep.execute import inspect_case
+    from rheodem.sweep.cases import inspect_case
     from rheodem.sweep.identity import find_case_dir
 
     print(f"sweep {spec.name}: {len(spec.cases)} cases -> {sweep_dir}")

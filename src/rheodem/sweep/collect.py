@@ -53,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.sweep.execute import CASE_FILE, OUTCOME_FILE, inspect_case
+from rheodem.sweep.cases import CASE_FILE, OUTCOME_FILE, inspect_case
 from rheodem.sweep.tables import (CYCLE_VALUE_COLUMNS, INSTALL_HINT, STRING_COLUMNS, CycleTable, ParquetUnavailable,
                                   read_cycle_table, read_results_csv, table_columns, write_cycle_tables,
                                   write_tables)

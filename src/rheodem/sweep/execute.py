@@ -1,12 +1,9 @@
 """Running a sweep's cases on dask.distributed.
 
-Layout of a sweep directory (see docs/SWEEPS.md)::
-
-    SWEEP_DIR/
-      sweep.json                 status of the last sweep run: counts, one entry per case
-      cases/<hash>/case.json     the case: hash, swept parameters, resolved configuration
-      cases/<hash>/outcome.json  what the last attempt did: status, action, error, times
-      cases/<hash>/run.json ...  the run directory of the case (docs/OUTPUTS.md)
+The layout of a sweep directory and the state of a case directory are in
+:mod:`rheodem.sweep.cases` (see docs/SWEEPS.md); the progress line in
+:mod:`rheodem.sweep.progress`. Directories named by rheodem 0.2.0's identity are renamed to
+the case identities first (:func:`rheodem.sweep.identity.adopt_legacy_cases`).
 
 What happens to a case (:func:`inspect_case`, decided again by the worker):
 
@@ -46,36 +43,26 @@ Faults (see :mod:`rheodem.sweep.worker_signals` for what dask does):
 from __future__ import annotations
 
 import inspect
-import json
 import os
 import socket
-import sys
 import time
 import traceback
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import IO, Any, Callable
 
-from rheodem.storage.checkpoint import CHECKPOINT_FILES, CheckpointStore
+from rheodem.storage.checkpoint import CheckpointStore
 from rheodem.storage.runlock import RunLock, RunLockError, lock_status
 from rheodem.storage.safeio import OutputError, output_error
-from rheodem.sweep.identity import LegacyCaseError, adopt_legacy_cases, recorded_matches
-from rheodem.sweep.spec import Case, SweepError, SweepSpec, canonical_json
+from rheodem.sweep.identity import LegacyCaseError, adopt_legacy_cases
+from rheodem.sweep.cases import (CASE_FILE, OUTCOME_FILE, RUN_FILES, STATUS_FILE, _error_of, _now, _read_json,
+                                 _remove_run_files, _write_json, case_directory, inspect_case, prepare_case)
+from rheodem.sweep.progress import SweepProgress
+from rheodem.sweep.spec import Case, SweepError, SweepSpec
 
 __all__ = ["CASE_FILE", "OUTCOME_FILE", "STATUS_FILE", "RUN_FILES", "SweepResult", "SweepProgress",
            "case_directory", "prepare_case", "inspect_case", "run_case", "run_sweep", "start_local_cluster",
            "WORKER_ENV", "LOCK_WAIT", "MAX_ATTEMPTS"]
-
-CASE_FILE = "case.json"
-OUTCOME_FILE = "outcome.json"
-STATUS_FILE = "sweep.json"
-#: Files of a run directory, removed before a failed case is started again.
-RUN_FILES = ("run.json", "run.json.tmp", "stress.csv", "stress_tensors.csv", "trajectory.gsd",
-             *CHECKPOINT_FILES, "error.txt", "trajectory.damaged.gsd")
-#: Leftover temporaries of interrupted writes, removed with RUN_FILES.
-_RUN_TEMPORARIES = ("run.json.tmp*", "checkpoint*.npz.tmp*", "stress*.csv.tmp*", "trajectory*.gsd.tmp*",
-                    "trajectory.damaged-*.gsd")
 #: Seconds run_case waits for a live holder of a case's lock (a stopping worker checkpointing it).
 LOCK_WAIT = 120.0
 #: Times run_sweep submits a case whose outcome came back "interrupted" before recording it so.
@@ -84,120 +71,6 @@ _HISTORY = 20  # earlier outcomes kept in outcome.json["previous"]
 #: Environment of the workers of a local cluster: one thread per case.
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
               "MKL_NUM_THREADS": "1"}
-
-
-def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    """Write JSON atomically (temporary file, then rename)."""
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2, allow_nan=False, default=str) + "\n")
-    tmp.replace(path)
-
-
-def _read_json(path: Path) -> dict[str, Any] | None:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-
-
-def case_directory(sweep_dir: str | Path, case_hash: str) -> Path:
-    """``SWEEP_DIR/cases/<hash>``."""
-    return Path(sweep_dir) / "cases" / case_hash
-
-
-def prepare_case(sweep_dir: str | Path, case: Case, spec: SweepSpec | None = None) -> Path:
-    """Create the case directory and write ``case.json``; returns the directory.
-
-    Raises:
-        SweepError: the directory already holds a different case (impossible unless files
-            were edited or moved by hand).
-    """
-    d = case_directory(sweep_dir, case.hash)
-    d.mkdir(parents=True, exist_ok=True)
-    path = d / CASE_FILE
-    old = _read_json(path)
-    if old is not None and ("identity" in old and canonical_json(old["identity"]) != canonical_json(case.identity)
-                            or "identity" not in old
-                            and not recorded_matches(old.get("config"), case.config, case.identity)):
-        raise SweepError(f"{d}: holds a case of a different configuration; refusing to mix results")
-    doc = {
-        "hash": case.hash,
-        "index": case.index,
-        "params": case.params,
-        "identity": case.identity,
-        "legacy_hash": (old or {}).get("legacy_hash"),
-        "config": case.config,
-        "sweep": None if spec is None else spec.name,
-        "sweep_file": None if spec is None else str(spec.path),
-        "base": None if spec is None else str(spec.base_path),
-        "created": (old or {}).get("created") or _now(),
-    }
-    _write_json(path, doc)
-    return d
-
-
-def inspect_case(case_dir: str | Path, config: dict[str, Any] | None = None, *, check_lock: bool = False,
-                 identity: dict[str, Any] | None = None) -> str:
-    """State of a case directory.
-
-    Args:
-        case_dir: the case directory.
-        config: the case's resolved configuration (None: not compared). The run of
-            ``run.json`` is the case's when its configuration matches
-            (:func:`rheodem.sweep.identity.recorded_matches`, with the user-set keys of
-            ``case.json``: a run of an older version lacks only keys added since).
-        check_lock: also report ``"running"`` when a live process holds its ``run.lock``.
-        identity: the case's user-set keys (default: from its ``case.json``).
-
-    Returns:
-        ``"finished"``, ``"running"`` (only with ``check_lock``), ``"resume"`` (has a
-        checkpoint), ``"failed"``, ``"conflict"`` (``run.json`` holds a different
-        configuration than ``config``) or ``"new"``. A run that failed because its
-        output could not be written (disk full, read-only: ``"resumable": true`` in
-        ``run.json`` or ``outcome.json``) and has a checkpoint is ``"resume"``.
-    """
-    d = Path(case_dir)
-    meta = _read_json(d / "run.json")
-    if meta is not None and config is not None and not recorded_matches(
-            meta.get("config"), config, identity or (_read_json(d / CASE_FILE) or {}).get("identity")):
-        return "conflict"
-    if meta is not None and meta.get("status") == "finished":
-        return "finished"
-    if check_lock and lock_status(d).running:
-        return "running"
-    outcome = _read_json(d / OUTCOME_FILE)
-    has_checkpoint = CheckpointStore(d).exists()
-    resumable = has_checkpoint and bool((meta or {}).get("resumable") or (outcome or {}).get("resumable"))
-    # a case whose worker was lost (killed, preempted) is not a failure of the case: resume it
-    if (outcome is not None and outcome.get("status") == "failed" and outcome.get("action") != "lost"
-            and not resumable):
-        return "failed"
-    if meta is not None and meta.get("status") == "failed" and not resumable:
-        return "failed"
-    if meta is not None and has_checkpoint:
-        return "resume"
-    return "new"
-
-
-def _error_of(case_dir: Path) -> str | None:
-    """The recorded error of a failed case (outcome.json, else run.json)."""
-    for name in (OUTCOME_FILE, "run.json"):
-        doc = _read_json(case_dir / name)
-        if doc and doc.get("error"):
-            return str(doc["error"])
-    return None
-
-
-def _remove_run_files(d: Path) -> None:
-    for name in RUN_FILES:
-        (d / name).unlink(missing_ok=True)
-    for pattern in _RUN_TEMPORARIES:
-        for p in d.glob(pattern):
-            p.unlink(missing_ok=True)
 
 
 def _engine_accepts(name: str) -> bool:
@@ -364,73 +237,6 @@ def _run_locked(out: dict[str, Any], d: Path, config: dict[str, Any], retry_fail
     out["wall_end"] = time.time()
     out["finished"] = _now()
     _write_json(d / OUTCOME_FILE, out)
-
-
-# ---------------------------------------------------------------------- progress
-def _hms(seconds: float | None) -> str:
-    if seconds is None or seconds != seconds or seconds == float("inf"):
-        return "--:--:--"
-    s = int(seconds + 0.5)
-    return f"{s // 3600:d}:{(s % 3600) // 60:02d}:{s % 60:02d}"
-
-
-class SweepProgress:
-    """Live sweep progress: ``cases 12/40 done (3 skipped) | 2 running | 1 failed | ETA 0:41:10``.
-
-    On a terminal the line is redrawn in place; otherwise a line is printed when the
-    counts change (at most every ``interval`` seconds, and at every completion).
-
-    Args:
-        total: number of cases; skipped: cases not run again (finished, or failed and kept).
-        stream: where to write (stderr); quiet: print nothing.
-    """
-
-    def __init__(self, total: int, skipped: int = 0, stream: IO[str] | None = None, quiet: bool = False,
-                 interval: float = 1.0):
-        self.total = total
-        self.skipped = skipped
-        self.stream = stream or sys.stderr
-        self.quiet = quiet
-        self.interval = interval
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self._last_msg = ""
-        self._last_time = 0.0
-
-    @staticmethod
-    def eta(elapsed: float, completed: int, remaining: int) -> float | None:
-        """Remaining time from the throughput so far (None before the first completion)."""
-        if completed <= 0:
-            return None
-        return elapsed / completed * remaining
-
-    def message(self, done: int, running: int, failed: int, eta: float | None) -> str:
-        skipped = f" ({self.skipped} from before)" if self.skipped else ""
-        return (f"cases {done}/{self.total} done{skipped} | {running} running | {failed} failed | "
-                f"ETA {_hms(eta)}")
-
-    def update(self, done: int, running: int, failed: int, eta: float | None, force: bool = False) -> str:
-        """Show the counts (``done`` includes failed and skipped cases); returns the line."""
-        msg = self.message(done, running, failed, eta)
-        if self.quiet:
-            return msg
-        now = time.perf_counter()
-        if self.tty:
-            if force or now - self._last_time >= self.interval:
-                self.stream.write("\r" + msg + "   ")
-                self.stream.flush()
-                self._last_time = now
-        else:
-            counts = msg.rsplit(" | ETA", 1)[0]
-            if force or (counts != self._last_msg and now - self._last_time >= self.interval):
-                self.stream.write(msg + "\n")
-                self.stream.flush()
-                self._last_msg, self._last_time = counts, now
-        return msg
-
-    def close(self) -> None:
-        if not self.quiet and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
 
 
 # ---------------------------------------------------------------------- sweep
