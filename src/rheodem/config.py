@@ -7,6 +7,9 @@ and the allowed range, and check the cross-key rules, all before any work starts
 
 Units are code units: length = small-particle radius a, viscosity mu_f = 1, time in
 the unit of the shear rate / frequency given.
+
+(Over 500 lines, one concern: the declaration of every key and its validation; the typed view and
+the JSON Schema made from it are in :mod:`rheodem.sections`.)
 """
 
 from __future__ import annotations

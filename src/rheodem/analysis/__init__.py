@@ -8,13 +8,13 @@ Modules (imported lazily, so ``from rheodem.analysis import X`` loads only what 
 - :mod:`~rheodem.analysis.microstructure` -- :class:`GapDistribution`, :class:`Fabric`,
   :class:`ContactStatistics`, :class:`MeanSquareDisplacement`, F_a and Sr.
 - :mod:`~rheodem.analysis.clusters` -- :class:`Hydroclusters` (Lees–Edwards spanning).
-- :mod:`~rheodem.analysis.summary` -- :class:`RunAnalysis`, :func:`analyze_run` (whole run).
+- :mod:`~rheodem.analysis.summary` -- :class:`RunAnalysis`, :func:`analyze_run` (whole run),
+  :func:`summarize_run` (its one line).
 - :mod:`~rheodem.analysis.cycles` -- :class:`CycleViscosity` (per-cycle eta', eta'' of a long
   log), :func:`read_stress_columns` (fast column reader).
 - :mod:`~rheodem.analysis.transient` -- :func:`relaxation` of eta*(n), :class:`TransientCollapse`
   (master curve of n Sr^alpha gamma0^beta).
 - :mod:`~rheodem.analysis.regimes` -- :class:`TwoRegimeFit` (power law below Sr_crit, plateau above).
-- :mod:`~rheodem.cli.analyze` -- ``rheodem analyze`` and ``rheodem report``.
 
 Each compute object takes its settings in the constructor; ``compute(...)`` returns
 ``self``; results are properties that raise ``AttributeError`` before ``compute``.

@@ -45,6 +45,9 @@ Method:
 References:
     D. J. Hudson, J. Am. Stat. Assoc. 61, 1097 (1966) (segmented regression).
     K. P. Burnham and D. R. Anderson, Model Selection and Multimodel Inference (2002).
+
+(Over 500 lines, one concern: the two-regime fit, its three models, their comparison and the
+profile-likelihood interval of the slope.)
 """
 
 from __future__ import annotations

@@ -24,6 +24,9 @@ from a units row right below it, and stops at the first blank line after the dat
 
 Every problem is reported as :class:`ExperimentFileError` naming the file, the row
 (1-based line number in the file) and the column (its header text).
+
+(Over 500 lines, one concern: reading rheometer files -- the canonical layout, the instrument
+column maps and their unit handling, and the error messages that name line and column.)
 """
 
 from __future__ import annotations

@@ -32,6 +32,8 @@ Version 1 is the single ``checkpoint.npz`` written by :meth:`rheodem.model.state
 (number 0) so that runs started before this module can be resumed.
 
 Callers must hold the run directory's :class:`rheodem.storage.runlock.RunLock`.
+
+(Over 500 lines, one concern: the checkpoint generations -- writing, verifying and choosing one.)
 """
 
 from __future__ import annotations

@@ -36,6 +36,9 @@ raises :class:`OutputDamageError`, or, with ``on_damage="restart"``, moves the f
 aside to ``trajectory.damaged.gsd`` with a note so that the driver starts a fresh
 trajectory at the checkpoint. A *missing* trajectory is not an error (the user may
 have moved a damaged one aside): a fresh one starts at the checkpoint, with a note.
+
+(Over 500 lines, one concern: checking and repairing a run's outputs against its checkpoint, file
+format by file format.)
 """
 
 from __future__ import annotations

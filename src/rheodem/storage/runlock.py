@@ -32,6 +32,9 @@ Rules:
   it again (a sweep case holds it, and the engine it calls takes it too); the file
   is removed when the outermost holder releases. Another thread of the same process
   is refused like any other live holder.
+
+(Over 500 lines, one concern: the run lock -- taking, heartbeat, staleness on this and other hosts,
+take-over and its reports; split, each part would need the others' file format.)
 """
 
 from __future__ import annotations

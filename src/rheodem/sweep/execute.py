@@ -38,6 +38,9 @@ Faults (see :mod:`rheodem.sweep.worker_signals` for what dask does):
 - An ``"interrupted"`` outcome that reaches the client is submitted again (up to
   ``max_attempts``); a ``"busy"`` one (the lock was held by a live process) waits
   until :func:`rheodem.storage.runlock.lock_status` says the holder is gone.
+
+(Over 500 lines, one concern: running the cases of a sweep on dask -- the worker task, its faults
+and the client loop.)
 """
 
 from __future__ import annotations
