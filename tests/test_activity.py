@@ -21,10 +21,10 @@ import pytest
 from rheodem import Simulation, open_run
 from rheodem.analysis.activity import (ACTIVITY_COLUMNS, StroboscopicActivity, affine_min_gap,
                                        displacement_stats, read_activity, read_strobe)
-from rheodem.box import Box
+from rheodem.model.box import Box
 from rheodem.config import ConfigError, resolve_config
 from rheodem.integrators.overdamped.activity import SEEN_CYCLE, SEEN_NOW, InteractionRecord, transfer_seen
-from rheodem.neighbors import find_pairs
+from rheodem.model.neighbors import find_pairs
 
 
 def _two_spheres(path: Path, dx: float, dy: float) -> Path:

@@ -133,7 +133,7 @@ def _law_tables(tmp_path=None):
 
 
 def test_law_from_sweep_tables_and_its_figures(tmp_path):
-    from rheodem.sweep.figure_relaxation import figure_relaxation_law, figure_viscosity_law
+    from rheodem.figures.relaxation import figure_relaxation_law, figure_viscosity_law
     from rheodem.sweep.relaxation_study import fit_laws, relaxation_cases, viscosity_at_n
 
     rows, cycles = _law_tables()

@@ -17,7 +17,7 @@ Reads the sweep directories (``rheodem collect`` is run on them, caches used), a
   point (ensemble mean and s.e.) and its power-law slope per (gamma0, n); the n / tau window
   where the law's slope at fixed n is the paper's 1/5; the cost;
 - ``fig7_relaxation_law.png`` and ``fig2l_viscosity_law.png``
-  (:mod:`rheodem.sweep.figure_relaxation`),
+  (:mod:`rheodem.figures.relaxation`),
 
 and prints the tables of the results README. Nothing is fitted toward the paper.
 """
@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.sweep.figure_relaxation import FIG2_CYCLES, figure_relaxation_law, figure_viscosity_law
-from rheodem.sweep.figures import FigureError, fit_power_law, load_tables
+from rheodem.figures.relaxation import FIG2_CYCLES, figure_relaxation_law, figure_viscosity_law
+from rheodem.sweep.series import FigureError, fit_power_law, load_tables
 from rheodem.sweep.relaxation_study import (exact_collapse, fit_laws, law_slope, master_curve_binned,
                                             relaxation_cases, viscosity_at_n)
 

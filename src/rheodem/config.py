@@ -7,6 +7,9 @@ and the allowed range, and check the cross-key rules, all before any work starts
 
 Units are code units: length = small-particle radius a, viscosity mu_f = 1, time in
 the unit of the shear rate / frequency given.
+
+(Over 500 lines, one concern: the declaration of every key and its validation; the typed view and
+the JSON Schema made from it are in :mod:`rheodem.sections`.)
 """
 
 from __future__ import annotations
@@ -458,16 +461,6 @@ def _resolve_segments(segments: list[Any]) -> list[dict[str, Any]]:
             r["label"] = seg["label"]
         out.append(r)
     return out
-
-
-def imposed_stress_unit(cfg: dict[str, Any]) -> float:
-    """The stress (code units mu_f/time) of one unit of [flow] stress_units."""
-    units = cfg["flow"].get("stress_units") or "viscous"
-    if units == "repulsion":
-        return float(cfg["repulsion"]["force"])
-    if units == "critical_load":
-        return float(cfg["contact"]["critical_load"])
-    return 1.0
 
 
 def _check_until_steady(cfg: dict[str, Any], given_flow: dict[str, Any], length: str, cap: str) -> None:

@@ -4,13 +4,13 @@ A :class:`Simulation` owns the run: its state, its integrator (a plug-in behind
 :class:`rheodem.integrators.base.Integrator`), the outputs, checkpoints, progress and the
 decision to stop. Order of one run (:meth:`Simulation.run`):
 
-1. check that the run directory is writable and take its lock (:mod:`rheodem.runlock`:
+1. check that the run directory is writable and take its lock (:mod:`rheodem.storage.runlock`:
    refused while a live process holds it, taken over when its holder is gone); a fresh
    run builds the initial state (packing, affine velocities, zero spins, Verlet list) and
    calls ``integrator.start`` (the t = 0 sample), writes the first frame and a checkpoint;
    a resumed run, before any work, loads the newest usable checkpoint generation
-   (:mod:`rheodem.checkpoint`) and cuts the appended outputs back to it
-   (:func:`rheodem.integrity.repair_outputs`), refusing damage before it with a message
+   (:mod:`rheodem.storage.checkpoint`) and cuts the appended outputs back to it
+   (:func:`rheodem.storage.integrity.repair_outputs`), refusing damage before it with a message
    naming the file and what to do; then ``run.json``;
 2. repeat until the end: the next stop is the earliest of the end (of the current segment),
    the next frame and (when ``until_steady``) the next cycle or unit of strain;
@@ -29,14 +29,14 @@ decision to stop. Order of one run (:meth:`Simulation.run`):
    step and time of an interruption), lock released.
 
 Output that cannot be written (disk full, read-only, permissions) raises
-:class:`rheodem.safeio.OutputError` naming the file; ``run.json`` then says ``"failed"``
+:class:`rheodem.storage.safeio.OutputError` naming the file; ``run.json`` then says ``"failed"``
 with ``"resumable": true`` (when it can still be written) and the run resumes from its last
 checkpoint. A lock taken over by another process (:class:`RunLockLost`) stops the run
 without writing anything more.
 
 The driver has no branch on the kind of integrator: times come from the
-:class:`~rheodem.schedule.Schedule` (rounded by ``Integrator.quantize``), state from
-:class:`~rheodem.state.State`, and everything scheme-specific from the integrator.
+:class:`~rheodem.protocol.schedule.Schedule` (rounded by ``Integrator.quantize``), state from
+:class:`~rheodem.model.state.State`, and everything scheme-specific from the integrator.
 """
 
 from __future__ import annotations
@@ -53,24 +53,25 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from rheodem import __version__
-from rheodem.checkpoint import CheckpointError, CheckpointMissing, CheckpointStore, canonical_config_json
+from rheodem.storage.checkpoint import CheckpointError, CheckpointMissing, CheckpointStore, canonical_config_json
 from rheodem.config import load_config, resolve_config
+from rheodem.sections import as_config
 from rheodem.errors import SimulationError
-from rheodem.flow import Flow
-from rheodem.groups import derived_groups, json_safe, regime_warnings
+from rheodem.protocol.flow import Flow
+from rheodem.protocol.groups import derived_groups, json_safe, regime_warnings
 from rheodem.integrators import integrator_class
-from rheodem.integrity import OutputDamageError, repair_outputs
+from rheodem.storage.integrity import OutputDamageError, repair_outputs
 from rheodem.observers.progress import ProgressPrinter, ProgressReport, ProgressTimer
 from rheodem.observers.steady import SteadyStateMonitor
 from rheodem.observers.strobe import StroboscopicRecorder
 from rheodem.observers.stress_log import TENSOR_COLUMNS, StressLog
 from rheodem.observers.trajectory import TrajectoryWriter
-from rheodem.runlock import RunLock
-from rheodem.safeio import OutputError, atomic_write_text, check_writable
-from rheodem.schedule import TIME_EPS, Schedule, make_schedule
-from rheodem.state import State
-from rheodem.packing import describe_axes
-from rheodem.system import System, configuration_axes
+from rheodem.storage.runlock import RunLock
+from rheodem.storage.safeio import OutputError, atomic_write_text, check_writable
+from rheodem.protocol.schedule import TIME_EPS, Schedule, make_schedule
+from rheodem.model.state import State
+from rheodem.model.packing import describe_axes
+from rheodem.model.system import System, configuration_axes
 
 __all__ = ["Simulation", "SimulationError", "RunLockLost", "run_config_file"]
 
@@ -117,16 +118,17 @@ class Simulation:
             cfg = config
         else:
             cfg = resolve_config(config)
-        self.cfg = cfg
+        self.cfg = cfg  # the resolved dict (run.json, checkpoints)
+        self.config = as_config(cfg)  # its typed sections (what the driver reads)
         self.run_dir = Path(run_dir)
         self.config_path = config_path
         self.quiet = quiet
-        self.flow = Flow.from_config(cfg["flow"], cfg)
-        self.system = System.from_config(cfg)
+        self.flow = Flow.from_config(cfg=self.config)
+        self.system = System.from_config(self.config)
         cls = integrator_class(cfg)
-        self.schedule: Schedule = cls.quantize(cfg, make_schedule(cfg, self.flow))
+        self.schedule: Schedule = cls.quantize(cfg, make_schedule(self.config, self.flow))
         self.integrator = cls(cfg, self.system, self.flow, self.schedule)
-        self.groups = derived_groups(cfg)
+        self.groups = derived_groups(self.config)
         self.warnings = regime_warnings(self.groups) + self.integrator.warnings() + self._axes_warnings()
         self.state: State | None = None
         self.monitor = self._new_monitor()
@@ -139,24 +141,24 @@ class Simulation:
     def _axes_description(self) -> str | None:
         """The axis mapping applied to a configuration file, as run.json records it (None
         without a file)."""
-        if not self.cfg["system"]["configuration"]:
+        if not self.config.system.configuration:
             return None
-        axes, given = configuration_axes(self.cfg)
+        axes, given = configuration_axes(self.config)
         return describe_axes(axes) + ("" if given else " (not given: the default)")
 
     def _axes_warnings(self) -> list[str]:
-        if not self.cfg["system"]["configuration"]:
+        if not self.config.system.configuration:
             return []
-        axes, given = configuration_axes(self.cfg)
+        axes, given = configuration_axes(self.config)
         if given:
             return []
         return [f"[system] configuration_axes not given: the file's axes were mapped as {describe_axes(axes)}; "
                 'set "hlgd", "lfdem" (flow x, gradient z) or a permutation to say how the file is oriented']
 
     def _new_monitor(self) -> SteadyStateMonitor:
-        f = self.cfg["flow"]
-        return SteadyStateMonitor(self.schedule, f["strain_amplitude"], f["angular_frequency"],
-                                  self.cfg["analysis"]["window"], floor=1.0 + 2.5 * self.system.phi)
+        f = self.config.flow
+        return SteadyStateMonitor(self.schedule, f.strain_amplitude, f.angular_frequency,
+                                  self.config.analysis.window, floor=1.0 + 2.5 * self.system.phi)
 
     @property
     def strobing(self) -> bool:
@@ -166,14 +168,14 @@ class Simulation:
     def _new_strobe(self) -> StroboscopicRecorder | None:
         if not self.strobing:
             return None
-        return StroboscopicRecorder(self.run_dir, self.system, self.cfg["flow"]["strain_amplitude"],
-                                    self.cfg["analysis"]["activity_threshold"],
-                                    self.cfg["lubrication"]["outer_cutoff"])
+        c = self.config
+        return StroboscopicRecorder(self.run_dir, self.system, c.flow.strain_amplitude, c.analysis.activity_threshold,
+                                    c.lubrication.outer_cutoff)
 
     # ------------------------------------------------------------------ metadata
     @property
     def until_steady(self) -> bool:
-        return bool(self.cfg["flow"]["until_steady"])
+        return bool(self.config.flow.until_steady)
 
     def metadata(self, status: str, finished: str | None = None, error: str | None = None) -> dict[str, Any]:
         """The content of run.json."""
@@ -205,7 +207,7 @@ class Simulation:
             "error": error,
             "config_path": self.config_path,
             "config": self.cfg,
-            "seed": self.cfg["system"]["seed"],
+            "seed": self.config.system.seed,
             "groups": json_safe(self.groups),
             "system": {
                 "n_particles": s.n,
@@ -251,7 +253,7 @@ class Simulation:
         key = "cycle" if sch.oscillatory else ("strain" if not sch.segmented else sch.progress_label)
         rec.update({"step": int(self.state.step), "t": float(self.state.time),
                     key: sch.progress_of(self.state),
-                    "until_steady": self.until_steady, "window": self.cfg["analysis"]["window"]})
+                    "until_steady": self.until_steady, "window": self.config.analysis.window})
         if rec.get("reason") == "steady" and self.monitor.verdict is not None:
             rec["drift"] = self.monitor.verdict
         if rec.get("reason") == "absorbing":
@@ -368,11 +370,11 @@ class Simulation:
                 every chunk (in addition to the terminal display unless ``quiet``).
             stop: polled after every chunk; a non-None return (the reason) checkpoints and
                 ends the run with status ``"interrupted"``. A
-                :class:`rheodem.interrupt.StopSignals` (what ``rheodem run`` passes) also
+                :class:`rheodem.storage.interrupt.StopSignals` (what ``rheodem run`` passes) also
                 gives the signal, recorded in run.json's ``stop``.
             stop_at_step: stop (checkpointed, status ``"stopped"``) once this many steps are
                 done, as a kill followed by ``--resume`` would; used to test exact restarts.
-            lock: the run directory's :class:`~rheodem.runlock.RunLock`, already held by the
+            lock: the run directory's :class:`~rheodem.storage.runlock.RunLock`, already held by the
                 caller (``rheodem run`` takes it before checking the directory); default: the
                 run takes (and releases) it itself. It is re-entrant per thread, so a caller
                 holding it in this thread (a sweep case) need not pass it.
@@ -380,7 +382,7 @@ class Simulation:
         After the call :attr:`status` is ``"finished"``, ``"interrupted"`` or ``"stopped"``.
 
         Raises:
-            rheodem.runlock.RunLockError: a live process holds the directory's lock (nothing done).
+            rheodem.storage.runlock.RunLockError: a live process holds the directory's lock (nothing done).
             OutputError: an output cannot be written (the directory at the start, or a file
                 later: the run is left resumable from its last checkpoint).
             SimulationError: the run cannot start or resume (the message says which file
@@ -505,7 +507,7 @@ class Simulation:
             except FileNotFoundError:
                 pass
             except OSError as exc:
-                from rheodem.safeio import output_error
+                from rheodem.storage.safeio import output_error
 
                 raise (output_error(exc, path) or exc) from None
 
@@ -560,7 +562,7 @@ class Simulation:
             return
         ours = lock.heartbeat() if heartbeat else (not lock.lost and _holds_token(lock))
         if not ours:
-            from rheodem.runlock import lock_status
+            from rheodem.storage.runlock import lock_status
 
             st = lock_status(self.run_dir)
             who = f"taken over by {st.describe()}" if st.held else "removed"
@@ -584,7 +586,7 @@ class Simulation:
         timer = ProgressTimer(sch.progress_label, sch.progress_end)
         budget = 16
         last_ckpt = time.perf_counter()
-        interval = self.cfg["output"]["checkpoint_interval"]
+        interval = self.config.output.checkpoint_interval
         while True:
             if self.stop_reason in ("steady", "absorbing", "cap", "end") or sch.finished(st):
                 if self.stop_reason is None:
@@ -649,14 +651,14 @@ class Simulation:
         row = self._strobe.cycle_end(st, self.flow.strain(st.time), cycle, rec.summary() if rec is not None else None)
         if rec is not None:
             rec.reset(st.pair_i, st.pair_j)
-        if row is not None and row["absorbing"] and self.cfg["flow"]["absorbing_stop"] and self.stop_reason is None:
+        if row is not None and row["absorbing"] and self.config.flow.absorbing_stop and self.stop_reason is None:
             self.stop_reason = "absorbing"
             self._absorbing_row = row
 
     def _repair_strobe(self, st: State, meta: dict[str, Any]) -> dict[str, Any]:
         """Cut activity.csv and strobe.gsd back to the checkpoint (before any work)."""
         from rheodem.analysis.activity import ACTIVITY_COLUMNS
-        from rheodem.integrity import repair_csv, repair_trajectory
+        from rheodem.storage.integrity import repair_csv, repair_trajectory
 
         d = self.run_dir
         out = {}

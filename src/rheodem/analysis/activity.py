@@ -44,8 +44,8 @@ from typing import Any
 import numpy as np
 
 from rheodem.analysis.base import Compute, computed_property
-from rheodem.box import Box
-from rheodem.neighbors import find_pairs
+from rheodem.model.box import Box
+from rheodem.model.neighbors import find_pairs
 
 __all__ = ["ACTIVITY_COLUMNS", "DEFAULT_THRESHOLD", "NOT_RECORDED", "NO_PAIR_GAP", "StroboscopicActivity", "affine_min_gap",
            "displacement_stats", "pairs_within", "read_activity", "read_strobe"]

@@ -5,7 +5,7 @@ progress, frames and stopping. An integrator owns its scheme, step control and s
 and implements this small interface, so the driver has no branch on the kind of
 integrator:
 
-- :meth:`Integrator.quantize` -- round the run's :class:`~rheodem.schedule.Schedule` to
+- :meth:`Integrator.quantize` -- round the run's :class:`~rheodem.protocol.schedule.Schedule` to
   what the scheme can hit exactly (a fixed-step scheme puts every time on its step grid);
 - :meth:`Integrator.start` -- the t = 0 evaluation of a fresh run: initial velocities and
   the t = 0 stress sample;
@@ -19,7 +19,7 @@ integrator:
   (imposed stress over a given strain) ``t_stop`` of :meth:`advance` and the sample grid are
   accumulated strains (``State.strain_total``), not times;
 - :meth:`Integrator.checkpoint` / :meth:`Integrator.restore` -- its own fields (beyond
-  :class:`~rheodem.state.State`), so that a restart continues bit for bit;
+  :class:`~rheodem.model.state.State`), so that a restart continues bit for bit;
 - :meth:`Integrator.warnings` -- its stability warnings; :meth:`Integrator.metadata` --
   what it reports in run.json (its settings and work counters).
 """
@@ -31,17 +31,18 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.flow import Flow
-from rheodem.schedule import Schedule
-from rheodem.state import State
-from rheodem.system import System
+from rheodem.protocol.flow import Flow
+from rheodem.sections import as_config
+from rheodem.protocol.schedule import Schedule
+from rheodem.model.state import State
+from rheodem.model.system import System
 
 
 class Integrator(ABC):
     """Base class of the time integrators.
 
     Args:
-        cfg: resolved configuration.
+        cfg: resolved configuration (dict, kept as ``cfg``; its typed sections are ``config``).
         system: the static particle system.
         flow: the imposed flow.
         schedule: the run's schedule (already passed through :meth:`quantize` by the driver).
@@ -52,6 +53,7 @@ class Integrator(ABC):
 
     def __init__(self, cfg: dict[str, Any], system: System, flow: Flow, schedule: Schedule):
         self.cfg = cfg
+        self.config = as_config(cfg)
         self.system = system
         self.flow = flow
         self.schedule = schedule
@@ -72,7 +74,7 @@ class Integrator(ABC):
 
     def begin_segment(self, state: State) -> np.ndarray:
         """Start the protocol segment ``state.segment`` at the state's time (the driver placed
-        it with :meth:`rheodem.schedule.Schedule.enter_segment`); returns its first sample
+        it with :meth:`rheodem.protocol.schedule.Schedule.enter_segment`); returns its first sample
         row(s). Only integrators that follow segmented protocols implement it."""
         raise NotImplementedError(f"the {self.kind} integrator follows steady and oscillatory shear only")
 

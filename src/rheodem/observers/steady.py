@@ -26,7 +26,7 @@ import numpy as np
 
 from rheodem.analysis.drift import slow_drift
 from rheodem.integrators.samples import N_HEAD
-from rheodem.schedule import Schedule
+from rheodem.protocol.schedule import Schedule
 
 
 def shear_stress(rows: np.ndarray) -> np.ndarray:
@@ -97,7 +97,7 @@ class SteadyStateMonitor:
     def is_steady(self) -> bool:
         """The drift test of ``rheodem analyze`` over the trailing window."""
         if self.oscillatory:
-            from rheodem.analysis.rheology import oscillatory_plateaus
+            from rheodem.analysis.statistics import oscillatory_plateaus
 
             n = len(self.eta1)
             if n < self.window:

@@ -7,7 +7,7 @@ the absorbing test are defined in :mod:`rheodem.analysis.activity`.
 N = 500, against ~70 kB for a trajectory frame; the first frame also carries the run's
 header (``log/rheodem/run_json``: configuration, groups, version, seed), as the trajectory's. Both files are appended as the run goes,
 flushed (and the CSV fsynced) before each checkpoint, and cut back to the checkpoint on
-resume (:func:`rheodem.integrity.repair_csv`, :func:`~rheodem.integrity.repair_trajectory`);
+resume (:func:`rheodem.storage.integrity.repair_csv`, :func:`~rheodem.storage.integrity.repair_trajectory`);
 the positions of the last cycle start travel in the checkpoint, so a resumed run writes the
 same rows as an uninterrupted one.
 """
@@ -23,7 +23,7 @@ import numpy as np
 
 from rheodem.analysis.activity import (ACTIVITY_COLUMNS, NO_PAIR_GAP, NOT_RECORDED, affine_min_gap,
                                        displacement_stats, pairs_within)
-from rheodem.safeio import guard_output
+from rheodem.storage.safeio import guard_output
 
 __all__ = ["StroboscopicRecorder"]
 

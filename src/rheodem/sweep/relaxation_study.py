@@ -1,7 +1,7 @@
 """The relaxation law of repulsive oscillatory shear from sweep tables.
 
 Tables in (``rheodem collect``: the result rows and the per-cycle table of the law sweeps,
-``examples/paper/law_os_*.toml``), numbers out; :mod:`rheodem.sweep.figure_relaxation`
+``examples/paper/law_os_*.toml``), numbers out; :mod:`rheodem.figures.relaxation`
 draws them.
 
 - :func:`relaxation_cases`: one :class:`LawCase` per repulsive OS case: its Sr, gamma0,
@@ -67,7 +67,7 @@ def packing_label(meta: dict[str, Any]) -> str:
 def relaxation_cases(rows: list[dict[str, Any]], cycles) -> list[LawCase]:
     """The repulsive OS cases of ``rows`` with their per-cycle series (finished or not:
     a running case's whole cycles are valid; its relaxation is then censored at its end)."""
-    from rheodem.sweep.collect import CYCLE_ACTIVITY_COLUMNS
+    from rheodem.sweep.tables import CYCLE_ACTIVITY_COLUMNS
 
     by_row = {r.get("case"): r for r in rows}
     out: list[LawCase] = []
