@@ -7,7 +7,8 @@
 - the swept parameters under their dotted keys (``repulsion.sr``, ``system.seed``, ...);
 - the derived groups of ``run.json`` (``stokes_number``, ``repulsion_force``, ...;
   computed from the configuration when the run never started);
-- ``n_particles``, ``volume_fraction`` and ``size_ratio`` (largest / smallest radius) of the
+- ``packing`` (``random seed k`` for the project's random packing, ``file NAME`` for a
+  configuration file), ``n_particles``, ``volume_fraction`` and ``size_ratio`` (largest / smallest radius) of the
   case: from ``run.json``, or before the run from the file of ``[system] configuration``
   (a configuration file's case is not labelled with the defaults of the keys it replaces);
 - for finished cases, the fields of ``rheodem analyze --json``
@@ -242,11 +243,20 @@ def _system(meta: dict[str, Any] | None, config: dict[str, Any] | None) -> dict[
     from ``run.json`` once the run started, else from the configuration file of
     ``[system] configuration`` (not the defaults of the keys it replaces), else from ``[system]``."""
     system = (meta or {}).get("system")
+    sysc = (config or {}).get("system") or {}
+    conf = sysc.get("configuration")
+    packing = (f"file {Path(conf).name}" if conf else
+               f"random seed {sysc['seed']}" if sysc.get("seed") is not None else None)
     if isinstance(system, dict) and system.get("radii_species"):
         radii = [float(r) for r in system["radii_species"]]
         return {"n_particles": system.get("n_particles"), "volume_fraction": system.get("volume_fraction"),
-                "size_ratio": max(radii) / min(radii)}
-    sysc = (config or {}).get("system") or {}
+                "size_ratio": max(radii) / min(radii), "packing": packing}
+    out = _system_from_config(config, sysc)
+    out["packing"] = packing
+    return out
+
+
+def _system_from_config(config: dict[str, Any] | None, sysc: dict[str, Any]) -> dict[str, Any]:
     if sysc.get("configuration"):
         from rheodem.model.system import initial_packing
 

@@ -56,8 +56,12 @@ class LawCase:
 
 
 def packing_label(meta: dict[str, Any]) -> str:
-    """``seed k`` for the project's random packings, ``file NAME`` for a configuration file."""
-    conf = meta.get("system.configuration") or (meta.get("config") or {}).get("system", {}).get("configuration")
+    """``seed k`` for the project's random packings, ``file NAME`` for a configuration file
+    (from the result row's ``packing``, else the swept ``system.configuration`` / ``system.seed``)."""
+    p = meta.get("packing")
+    if isinstance(p, str) and p:
+        return p[len("random "):] if p.startswith("random ") else p
+    conf = meta.get("system.configuration")
     if conf:
         return "file " + str(conf).rsplit("/", 1)[-1]
     seed = meta.get("system.seed")

@@ -27,7 +27,7 @@ __all__ = ["CycleTable", "write_cycle_tables", "read_cycle_table", "write_tables
            "CYCLE_ACTIVITY_COLUMNS",
            "INSTALL_HINT", "case_kind", "relative_rate"]
 #: Columns that are always text (a hash such as ``120e45678901`` must not become a number).
-STRING_COLUMNS = frozenset({"case", "sweep", "status", "error", "flow", "warnings", "analysis_error",
+STRING_COLUMNS = frozenset({"case", "sweep", "status", "error", "flow", "warnings", "analysis_error", "packing",
                             "msd_lag_unit", "msd_dims", "gap_histogram.edges", "gap_histogram.counts",
                             "kind", "stop_reason", "cycles_error"})
 #: Per-cycle columns of the cycle table (after the case constants): cycle number n (1-based),
