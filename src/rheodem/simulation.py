@@ -37,6 +37,10 @@ without writing anything more.
 The driver has no branch on the kind of integrator: times come from the
 :class:`~rheodem.protocol.schedule.Schedule` (rounded by ``Integrator.quantize``), state from
 :class:`~rheodem.model.state.State`, and everything scheme-specific from the integrator.
+
+(Over 500 lines: one concern, the life of a run -- start or resume, the loop, its outputs,
+checkpoints and the decision to stop -- kept in one place so that the order of writes, on
+which exact restarts and crash safety rest, can be read top to bottom.)
 """
 
 from __future__ import annotations

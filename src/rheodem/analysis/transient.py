@@ -37,6 +37,9 @@ the number of cycles in each bin); ``collapsed`` is ``quality - noise_floor <= t
 Uncertainties of alpha and beta: **bootstrap over series** (cases drawn with
 replacement, ``n_bootstrap`` replicates, each re-optimised from a coarse grid), standard
 deviation and percentile interval at ``level``.
+
+(Over 500 lines: one concern, the transient of eta*(n) -- one series' relaxation and the
+collapse of many, which shares its resampling and noise model -- with the bootstrap.)
 """
 
 from __future__ import annotations
