@@ -106,6 +106,9 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=Path("examples/paper/results"))
     ap.add_argument("--bootstrap", type=int, default=2000)
     ap.add_argument("--no-collect", action="store_true", help="use the tables as they are")
+    ap.add_argument("--quick", type=Path, default=None, metavar="QUICK_OS_REPULSIVE.csv",
+                    help="also redo the quick study's collapse test with the exact limit, on its committed tables "
+                         "(results CSV with its _cycles.csv next to it)")
     args = ap.parse_args()
     if not args.no_collect:
         for d in args.sweeps:
@@ -165,6 +168,21 @@ def main() -> int:
                            "quality_reference": {k: v for k, v in col.quality_reference.items()}}
     except (ValueError, AttributeError) as exc:
         out["collapse"] = {"error": str(exc)}
+    if args.quick is not None:  # the quick study's series (one per configuration), limit now exact
+        qrows, qcyc = load_tables([str(args.quick)])
+        qcases = relaxation_cases(qrows, qcyc)
+        out["quick_collapse"] = {}
+        for label in sorted({c.packing for c in qcases}):
+            sel = [c for c in qcases if c.packing == label]
+            try:
+                qc, used = exact_collapse(sel, n_bootstrap=200)
+                out["quick_collapse"][label] = {"alpha": qc.alpha, "alpha_ci": list(qc.alpha_ci), "beta": qc.beta,
+                                                "beta_ci": list(qc.beta_ci), "quality": qc.quality,
+                                                "noise_floor": qc.noise_floor, "collapsed": bool(qc.collapsed),
+                                                "series": len(used), "excluded": len(qc.excluded),
+                                                "quality_reference": dict(qc.quality_reference)}
+            except (ValueError, AttributeError) as exc:
+                out["quick_collapse"][label] = {"error": str(exc)}
     # the law's slope at fixed n along the master curve, and where it is the paper's 1/5
     if law is not None:
         curve = master_curve_binned(cases, lambda c: float(law.predict(c.sr, c.gamma0)))
@@ -177,24 +195,32 @@ def main() -> int:
                                "x_window_slope_0.15_0.25": ([float(curve["x"][band].min()), float(curve["x"][band].max())]
                                                             if band.any() else None)}
     # Fig. 2 from the law: |eta*| after n cycles and its slope per (gamma0, n)
-    fig2 = viscosity_at_n(cases, FIG2_CYCLES)
-    out["fig2"] = fig2
-    slopes = []
-    for g in sorted({r["gamma0"] for r in fig2}):
-        for n in FIG2_CYCLES:
-            pts = [r for r in fig2 if r["gamma0"] == g and r["n"] == n and r["packings"] == r["of"] and r["of"] > 0]
-            try:
-                p = fit_power_law([r["sr"] for r in pts], [r["eta_star"] for r in pts])
-                slopes.append({"gamma0": g, "n": n, "slope": p.slope, "err": p.slope_err, "points": p.n,
-                               "sr_max": max(r["sr"] for r in pts)})
-            except FigureError:
-                pass
-    out["fig2_slopes"] = slopes
+    # (per series: the random packings start from another state than the paper's file)
+    for series, key in (("seeds", "fig2"), ("file", "fig2_file")):
+        sel = [c for c in cases if c.packing.startswith("seed" if series == "seeds" else "file")]
+        fig2 = viscosity_at_n(sel, FIG2_CYCLES)
+        out[key] = fig2
+        slopes = []
+        for g in sorted({r["gamma0"] for r in fig2}):
+            for n in FIG2_CYCLES:
+                pts = [r for r in fig2 if r["gamma0"] == g and r["n"] == n and r["packings"] == r["of"] and r["of"] > 0]
+                try:
+                    p = fit_power_law([r["sr"] for r in pts], [r["eta_star"] for r in pts])
+                    slopes.append({"gamma0": g, "n": n, "slope": p.slope, "err": p.slope_err, "points": p.n,
+                                   "sr_max": max(r["sr"] for r in pts)})
+                except FigureError:
+                    pass
+        out[key + "_slopes"] = slopes
+    first = {}
+    for c in cases:
+        first.setdefault(("file" if c.packing.startswith("file") else "seeds", c.gamma0), []).append(float(c.eta_prime[0]))
+    out["eta_prime_first_cycle"] = [{"series": s_, "gamma0": g, "mean": float(np.mean(v)), "min": float(np.min(v)),
+                                     "max": float(np.max(v)), "runs": len(v)} for (s_, g), v in sorted(first.items())]
     (args.out / "law.json").write_text(json.dumps(_json(out), indent=1) + "\n")
     try:
         figure_relaxation_law(rows if rows else all_rows, args.out / "fig7_relaxation_law.png", cycles,
                               n_bootstrap=min(args.bootstrap, 500))
-        figure_viscosity_law(all_rows, args.out / "fig2l_viscosity_law.png", cycles)
+        figure_viscosity_law(all_rows, args.out / "fig2l_viscosity_law.png", cycles, series="seeds")
     except FigureError as exc:
         print(f"figures: {exc}", file=sys.stderr)
     _print(out, cases)
@@ -233,11 +259,18 @@ def _print(out: dict[str, Any], cases) -> None:
         print(f"\nlaw slope at fixed n: max {mc['slope_max']:.3f} at n/tau = {mc['x_at_slope_max']:.3g}; "
               f"0.15-0.25 for n/tau in {mc['x_window_slope_0.15_0.25']}")
     print("\ncollapse (exact eta_inf):", {k: v for k, v in out["collapse"].items() if k != "quality_reference"})
-    print("\n| gamma0 | n | slope of |eta*| vs Sr | points | Sr max |")
-    print("| --- | --- | --- | --- | --- |")
-    for s in out["fig2_slopes"]:
-        print(f"| {s['gamma0']:g} | {s['n']} | {s['slope']:+.3f} ± {_f(s['err'], '{:.3f}')} | {s['points']} | "
-              f"{s['sr_max']:.3g} |")
+    for label, q in (out.get("quick_collapse") or {}).items():
+        print(f"quick study, {label}, collapse (exact eta_inf):", q)
+    print("\n| series | gamma0 | eta'(1): mean (min–max) | runs |")
+    print("| --- | --- | --- | --- |")
+    for e in out["eta_prime_first_cycle"]:
+        print(f"| {e['series']} | {e['gamma0']:g} | {e['mean']:.3f} ({e['min']:.3f}–{e['max']:.3f}) | {e['runs']} |")
+    for key in ("fig2_slopes", "fig2_file_slopes"):
+        print(f"\n{key}: | gamma0 | n | slope of |eta*| vs Sr | points | Sr max |")
+        print("| --- | --- | --- | --- | --- |")
+        for s in out[key]:
+            print(f"| {s['gamma0']:g} | {s['n']} | {s['slope']:+.3f} ± {_f(s['err'], '{:.3f}')} | {s['points']} | "
+                  f"{s['sr_max']:.3g} |")
 
 
 if __name__ == "__main__":
