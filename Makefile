@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 # One Numba thread by default: on 2 shared cores threads cost more than they give.
 export NUMBA_NUM_THREADS ?= 1
 
-.PHONY: setup demo test bench cholmod clean
+.PHONY: setup demo test test-slurm slurm bench cholmod clean
 
 $(BIN)/rheodem: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,15 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+
+# a single-node SLURM on this Debian machine (root: apt-get install slurm-wlm munge, daemons started)
+slurm:
+	bash scripts/slurm_up.sh
+
+# the end-to-end sweep on the real SLURM (not part of `make test`): needs `make slurm` first
+test-slurm: setup
+	$(BIN)/python -m pip install --quiet -e '.[test,cluster]'
+	nice -n 10 $(BIN)/python -m pytest -q --run-slurm -s tests/test_slurm_e2e.py
 
 bench: setup
 	$(BIN)/python benchmarks/bench_engine.py

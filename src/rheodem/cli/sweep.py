@@ -1,8 +1,10 @@
 """``rheodem sweep``, ``rheodem collect`` and ``rheodem figure``: thin command wrappers.
 
-- ``rheodem sweep SWEEP.toml [--out DIR] [--scheduler ADDRESS] [--workers N] [--retry-failed]
-  [--dry-run] [--quiet]`` runs the cases (:func:`rheodem.sweep.execute.run_sweep`); exit 0
-  when every case finished, 1 when some failed, 2 for a bad sweep file.
+- ``rheodem sweep SWEEP.toml [--out DIR] [--scheduler ADDRESS [--tls-ca-file PEM --tls-cert PEM
+  --tls-key PEM]] [--slurm [--walltime T] [--cores C] [--memory M] [--partition P] [--account A]]
+  [--local] [--workers N] [--retry-failed] [--dry-run] [--quiet]`` runs the cases
+  (:func:`rheodem.sweep.execute.run_sweep`; ``--slurm``: :mod:`rheodem.sweep.cluster`); exit 0
+  when every case finished, 1 when some failed, 2 for a bad sweep file or cluster setting.
 - ``rheodem collect SWEEP_DIR [--window N] [--max-frames F] [--refresh] [--no-cycles]`` writes
   ``SWEEP_DIR/results.csv`` and ``results.parquet``, and the per-cycle table ``cycles.csv``
   and ``cycles.parquet`` (:mod:`rheodem.sweep.collect`).
@@ -39,6 +41,21 @@ def register(subparsers) -> None:
     s.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local cluster: number of workers (default: number of cores); with --scheduler: wait "
                         "until N workers are connected")
+    s.add_argument("--tls-ca-file", metavar="PEM", default=None,
+                   help="with a tls:// --scheduler: the CA certificate the scheduler's certificate is signed by")
+    s.add_argument("--tls-cert", metavar="PEM", default=None, help="with a tls:// --scheduler: your certificate")
+    s.add_argument("--tls-key", metavar="PEM", default=None, help="with a tls:// --scheduler: its private key")
+    s.add_argument("--slurm", action="store_true",
+                   help="start the workers as SLURM jobs (dask-jobqueue, TLS), with the sweep file's [cluster] "
+                        "settings and the options below; the default when the sweep file has a [cluster] table")
+    s.add_argument("--local", action="store_true", help="a local cluster even if the sweep file has [cluster]")
+    s.add_argument("--walltime", default=None, metavar="T",
+                   help="--slurm: time limit of each worker job ([D-]HH:MM:SS); required here or in [cluster]")
+    s.add_argument("--cores", type=int, default=None, metavar="C",
+                   help="--slurm: cores per job = single-threaded workers per job (default 1)")
+    s.add_argument("--memory", default=None, metavar="M", help="--slurm: memory per job, e.g. 4GB (default 2GB)")
+    s.add_argument("--partition", default=None, metavar="P", help="--slurm: SLURM partition (#SBATCH -p)")
+    s.add_argument("--account", default=None, metavar="A", help="--slurm: SLURM account (#SBATCH -A)")
     s.add_argument("--retry-failed", action="store_true", help="run failed cases again from scratch")
     s.add_argument("--dry-run", action="store_true", help="list the cases, their hashes and states; run nothing")
     s.add_argument("--quiet", action="store_true", help="no live progress")
@@ -114,6 +131,53 @@ def _list_cases(spec, sweep_dir: Path) -> None:
         print(f"  {case.hash}  {state:<9s} {case.label()}{older}")
 
 
+def _warning_printer(original):
+    """``warnings.showwarning`` that prints the unencrypted-scheduler warning as one line of ours."""
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        if category.__name__ == "UnencryptedSchedulerWarning":
+            print(f"rheodem sweep: warning: {message}", file=sys.stderr)
+        else:
+            original(message, category, filename, lineno, file, line)
+    return show
+
+
+def _execution(args: argparse.Namespace, spec):
+    """(SLURM settings or None, Security or None) from the options and ``[cluster]``, checked
+    before anything starts: raises SweepError naming the bad key."""
+    from rheodem.sweep.spec import SweepError
+
+    tls = {"tls_ca_file": args.tls_ca_file, "tls_cert": args.tls_cert, "tls_key": args.tls_key}
+    cli = {"walltime": args.walltime, "cores": args.cores, "memory": args.memory, "partition": args.partition,
+           "account": args.account}
+    use_slurm = args.slurm or (bool(spec.cluster) and not args.local and not args.scheduler)
+    if args.slurm and (args.scheduler or args.local):
+        raise SweepError("--slurm starts its own cluster: not with --scheduler or --local")
+    if not use_slurm:
+        given = [f"--{k}" for k, v in cli.items() if v is not None]
+        if given:
+            raise SweepError(f"{', '.join(given)}: only with --slurm (or a [cluster] table in the sweep file)")
+    security = None
+    if any(v is not None for v in tls.values()):
+        if not (args.scheduler or "").startswith("tls://"):
+            raise SweepError("--tls-ca-file/--tls-cert/--tls-key: only with a tls:// --scheduler address")
+        missing = [f"--{k.replace('_', '-')}" for k, v in tls.items() if v is None]
+        if missing:
+            raise SweepError(f"{missing[0]}: a tls:// scheduler needs --tls-ca-file, --tls-cert and --tls-key")
+        for k, v in tls.items():
+            if not Path(v).is_file():
+                raise SweepError(f"--{k.replace('_', '-')}: {v} is not a file")
+        from distributed.security import Security
+
+        security = Security(tls_ca_file=tls["tls_ca_file"], tls_client_cert=tls["tls_cert"],
+                            tls_client_key=tls["tls_key"], require_encryption=True)
+    if not use_slurm:
+        return None, security
+    from rheodem.sweep.cluster import slurm_settings, with_workers
+
+    settings = slurm_settings(spec.cluster, **cli)
+    return with_workers(settings, args.workers), security
+
+
 def sweep_main(args: argparse.Namespace) -> int:
     """Entry of ``rheodem sweep``."""
     from rheodem.sweep.spec import SweepError, load_sweep
@@ -127,14 +191,30 @@ def sweep_main(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         print("rheodem sweep: --workers must be >= 1", file=sys.stderr)
         return 2
+    try:
+        slurm, security = _execution(args, spec)
+    except SweepError as exc:
+        print(f"rheodem sweep: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f"rheodem sweep: {exc}", file=sys.stderr)
+        return 2
     if args.dry_run:
         _list_cases(spec, sweep_dir)
+        if slurm is not None:
+            print(f"on SLURM: {slurm.jobs} job(s) of {slurm.cores} worker(s), {slurm.memory_bytes / 1e9:.3g} GB, "
+                  f"{slurm.walltime} each, partition {slurm.partition or '(default)'}, account "
+                  f"{slurm.account or '(none)'}; SIGTERM {slurm.signal_seconds} s before the time limit; TLS")
         return 0
     try:
+        import warnings
+
         from rheodem.sweep.execute import run_sweep
 
-        result = run_sweep(spec, sweep_dir, scheduler=args.scheduler, workers=args.workers,
-                           retry_failed=args.retry_failed, quiet=args.quiet)
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_printer(warnings.showwarning)
+            result = run_sweep(spec, sweep_dir, scheduler=args.scheduler, workers=args.workers,
+                               retry_failed=args.retry_failed, quiet=args.quiet, slurm=slurm, security=security)
     except ImportError as exc:
         print(f"rheodem sweep: {exc}; install the sweep extra: pip install 'rheodem[sweep]'", file=sys.stderr)
         return 2

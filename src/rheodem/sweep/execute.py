@@ -46,6 +46,7 @@ and the client loop.)
 from __future__ import annotations
 
 import inspect
+import math
 import os
 import socket
 import time
@@ -288,7 +289,8 @@ def start_local_cluster(n_workers: int):
     """A ``LocalCluster`` of ``n_workers`` single-threaded worker processes (one case each).
 
     The workers get :data:`WORKER_ENV` (``NUMBA_NUM_THREADS=1`` ...); the scheduler's HTTP
-    server (dashboard, if bokeh is installed) takes a free port. Scripts that call this
+    server (dashboard, if bokeh is installed) takes a free port; scheduler and dashboard
+    listen on 127.0.0.1 only (plain TCP: nothing outside this machine can reach them). Scripts that call this
     (or :func:`run_sweep`) must guard their main code with ``if __name__ == "__main__":``,
     as the worker processes are spawned.
     """
@@ -297,7 +299,7 @@ def start_local_cluster(n_workers: int):
     from distributed import LocalCluster
 
     return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, env=dict(WORKER_ENV),
-                        dashboard_address=":0", silence_logs=logging.ERROR)
+                        host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
 
 
 def _status_doc(spec: SweepSpec, sweep_dir: Path, outcomes: dict[str, dict[str, Any]], started: str,
@@ -333,7 +335,8 @@ def _register_stop_plugin(client: Any) -> None:
 def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler: str | None = None,
               workers: int | None = None, retry_failed: bool = False, quiet: bool = False,
               stream: IO[str] | None = None, refresh: float = 1.0, client: Any = None,
-              on_update: Callable[[str], None] | None = None, max_attempts: int = MAX_ATTEMPTS) -> SweepResult:
+              on_update: Callable[[str], None] | None = None, max_attempts: int = MAX_ATTEMPTS,
+              slurm: Any = None, security: Any = None, job_poll: float = 30.0) -> SweepResult:
     """Run every case of a sweep on dask.distributed; returns what happened.
 
     Args:
@@ -352,6 +355,11 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
         on_update: called with each progress line (for tests and GUIs).
         max_attempts: submissions of a case whose outcome comes back ``"interrupted"``
             (its worker was stopped) before it is recorded as interrupted.
+        slurm: a :class:`rheodem.sweep.cluster.SlurmSettings`: start a SLURM cluster of
+            worker jobs for this sweep (TLS, :func:`rheodem.sweep.cluster.start_slurm_cluster`),
+            keep ``ceil(workers / cores)`` jobs while cases remain (ended jobs replaced every
+            ``job_poll`` s) and shut it down at the end.
+        security: a ``distributed.security.Security`` for ``scheduler`` (a ``tls://`` one).
 
     Failures of single cases are recorded and counted, never raised. ``sweep.json``
     is rewritten after every completed case. The workers get the
@@ -413,15 +421,26 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
     t_last = None
     try:
         if client is None:
-            if scheduler:
-                client = Client(scheduler, timeout="30s")
+            if slurm is not None:
+                from rheodem.sweep.cluster import start_slurm_cluster
+
+                cluster = start_slurm_cluster(slurm, sweep_dir)
+                scheduler = cluster.scheduler_address
+                client = Client(cluster, security=cluster.security)
+                cluster.scale(jobs=min(slurm.jobs, max(1, math.ceil(len(todo) / slurm.cores))))
+            elif scheduler:
+                if not scheduler.startswith("tls://"):
+                    from rheodem.sweep.cluster import check_scheduler_address
+
+                    check_scheduler_address(scheduler)
+                client = Client(scheduler, timeout="30s", security=security)
                 if workers:
                     client.wait_for_workers(workers, timeout=600)
             else:
                 n = max(1, min(workers or (os.cpu_count() or 1), len(todo)))
                 cluster = start_local_cluster(n)
                 client = Client(cluster)
-        result.n_workers = len(client.nthreads())
+        result.n_workers = len(client.nthreads()) if slurm is None else slurm.jobs * slurm.cores
         result.startup_seconds = time.perf_counter() - t0
         _register_stop_plugin(client)
         futures: dict[Any, Case] = {}
@@ -435,6 +454,19 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
                                 retry_failed, key=key, pure=False)
             futures[fut] = case
             return fut
+
+        polled = time.monotonic()
+
+        def keep_jobs() -> None:  # SLURM: replace the worker jobs that ended while cases remain
+            nonlocal polled
+            if slurm is None or time.monotonic() - polled < job_poll:
+                return
+            polled = time.monotonic()
+            from rheodem.sweep.cluster import replace_ended_jobs
+
+            left = len(pending) + len(deferred)
+            if left:
+                replace_ended_jobs(cluster, min(slurm.jobs, math.ceil(left / slurm.cores)))
 
         pending = set()
         for case in todo:
@@ -490,6 +522,7 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
             except Exception:
                 slots = len(pending)
             running = min(running, len(pending), slots) + len(deferred)
+            keep_jobs()
             eta = progress.eta(time.perf_counter() - t_submit, n_run_done, len(pending) + len(deferred))
             show(running, eta, force=completed)
             if completed:

@@ -13,6 +13,9 @@ A sweep file is TOML::
     "flow.strain_amplitude" = [0.05, 0.1]
     "flow.angular_frequency" = [0.2, 0.1]
 
+    [cluster]                           # optional: `rheodem sweep --slurm` (rheodem.sweep.cluster)
+    walltime = "04:00:00"
+
 Keys are ``section.key`` of :data:`rheodem.config.SCHEMA` (``repulsion.sr = [...]``
 without quotes, a nested TOML table, is accepted too). The cases are every grid
 combination times every zip row (grid keys vary slowest, the zip row fastest); with
@@ -42,7 +45,7 @@ from rheodem.sweep.identity import HASH_LENGTH, canonical_json, identity_hash, u
 __all__ = ["SweepError", "Case", "SweepSpec", "load_sweep", "expand", "config_hash", "canonical_json",
            "default_sweep_dir", "HASH_LENGTH"]
 
-_TOP_KEYS = ("base", "description", "grid", "zip")
+_TOP_KEYS = ("base", "description", "grid", "zip", "cluster")
 
 
 class SweepError(ValueError):
@@ -96,6 +99,8 @@ class SweepSpec:
         grid, zip: the swept dotted keys and their values.
         description: free text from the file ('' if none).
         cases: the expanded, validated cases.
+        cluster: the ``[cluster]`` table as written (the SLURM cluster a ``--slurm`` sweep
+            starts; validated by :func:`rheodem.sweep.cluster.slurm_settings`, not here).
     """
 
     path: Path
@@ -105,6 +110,7 @@ class SweepSpec:
     zip: dict[str, list[Any]]
     description: str = ""
     cases: list[Case] = field(default_factory=list)
+    cluster: dict[str, Any] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -228,7 +234,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         base_raw = read_toml(base_path, f"{path}: base case")
     except ConfigError as exc:
         raise SweepError(str(exc)) from exc
-    for name in ("grid", "zip"):
+    for name in ("grid", "zip", "cluster"):
         if name in doc and not isinstance(doc[name], dict):
             raise SweepError(f"{path}: [{name}] must be a table")
     grid = _flatten_table(doc.get("grid", {}), "grid")
@@ -241,4 +247,4 @@ def load_sweep(path: str | Path) -> SweepSpec:
     except SweepError as exc:
         raise SweepError(f"{path}: {exc}") from exc
     return SweepSpec(path=path, base_path=base_path, base_raw=base_raw, grid=grid, zip=zip_,
-                     description=description, cases=cases)
+                     description=description, cases=cases, cluster=dict(doc.get("cluster", {})))
