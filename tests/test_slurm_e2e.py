@@ -204,3 +204,63 @@ def test_sweep_on_slurm_survives_scancel_and_time_limits(tmp_path):
     left = subprocess.run(["squeue", "-h", "-o", "%i %T"], capture_output=True, text=True).stdout.split("\n")
     assert not [j for j in left if j.strip() and "COMPLETING" not in j], left
     os.environ.get("SLURM_E2E_KEEP") or shutil.rmtree(sweep_dir / ".cluster", ignore_errors=True)
+
+
+LOST = SWEEP.replace('walltime = "00:01:00"\nsignal_seconds = 45', 'walltime = "00:10:00"\nsignal_seconds = 60') \
+    .replace("workers = 3", "workers = 2").replace('"system.seed" = [1, 2, 3, 4, 5, 6]', '"system.seed" = [1, 2, 3, 4]')
+
+
+def test_a_lost_scheduler_leaves_every_case_resumable(tmp_path):
+    """``rheodem sweep`` (the scheduler's process) is SIGKILL-ed mid-sweep: its worker jobs
+    outlive it, lose the scheduler and end after ``death_timeout`` with their cases
+    checkpointed; the same command again resumes them and finishes every case."""
+    import signal
+    import sys
+
+    (tmp_path / "case.toml").write_text(CASE)
+    (tmp_path / "sweep.toml").write_text(LOST)
+    spec = load_sweep(tmp_path / "sweep.toml")
+    sweep_dir = tmp_path / "lost"
+    cmd = [sys.executable, "-m", "rheodem.cli", "sweep", str(tmp_path / "sweep.toml"), "--out", str(sweep_dir),
+           "--quiet"]
+    t0 = time.monotonic()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while len(_running_cases(sweep_dir / "cases")) < 2:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no two cases running in SLURM jobs"
+            time.sleep(0.2)
+        jobs = {_job_of(pid) for pid, _ in _running_cases(sweep_dir / "cases").values()} - {None}
+        assert jobs
+        proc.send_signal(signal.SIGKILL)  # the scheduler dies with it: nobody cancels the jobs
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    t_kill = time.monotonic() - t0
+    # the orphaned jobs end by themselves (death_timeout = 30 s, + the cases' checkpoint)
+    deadline = time.monotonic() + 180
+    while True:
+        queued = set(subprocess.run(["squeue", "-h", "-o", "%i"], capture_output=True, text=True).stdout.split())
+        if not queued & jobs:
+            break
+        assert time.monotonic() < deadline, f"jobs {sorted(queued & jobs)} outlived their scheduler"
+        time.sleep(2)
+    t_gone = time.monotonic() - t0
+    from rheodem.sweep.cases import inspect_case
+
+    states = {c.hash: inspect_case(sweep_dir / "cases" / c.hash, c.config) for c in spec.cases
+              if (sweep_dir / "cases" / c.hash).exists()}
+    assert "resume" in states.values() and "failed" not in states.values(), states
+    # the same command again: everything finishes, the interrupted cases resumed
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    t_end = time.monotonic() - t0
+    print(f"\nlost scheduler: killed at {t_kill:.1f} s, orphaned jobs gone at {t_gone:.1f} s, "
+          f"second sweep done at {t_end:.1f} s; states after the loss {sorted(states.values())}")
+    assert r.returncode == 0, r.stdout + r.stderr
+    for c in spec.cases:
+        o = json.loads((sweep_dir / "cases" / c.hash / "outcome.json").read_text())
+        assert o["status"] == "finished", o
+        if states.get(c.hash) == "resume":
+            assert o["action"] == "resumed" and o["resumed_from"]["step"] > 0, o

@@ -170,3 +170,55 @@ def test_unencrypted_scheduler_address_warns():
         warnings.simplefilter("error")
         check_scheduler_address("tls://10.0.0.5:8786")
         check_scheduler_address("tcp://127.0.0.1:8786")  # this machine only
+
+
+class _FakeJob:
+    def __init__(self, job_id: str):
+        self.job_id = job_id
+
+
+class _FakeCluster:
+    """What replace_ended_jobs uses of a SLURMCluster: workers (jobs), worker_spec, scale."""
+
+    def __init__(self, ids):
+        self.workers = {f"w{i}": _FakeJob(i) for i in ids}
+        self.worker_spec = {name: {} for name in self.workers}
+        self.scaled: list[int] = []
+
+    def scale(self, jobs: int) -> None:
+        self.scaled.append(jobs)
+        k = 0
+        while len(self.worker_spec) < jobs:
+            self.worker_spec[f"new{k}"] = {}
+            k += 1
+
+
+def test_ended_jobs_are_replaced_and_the_cluster_never_shrinks(monkeypatch):
+    monkeypatch.setattr(cluster_mod, "_queued_job_ids", lambda: {"1", "3"})
+    c = _FakeCluster(["1", "2", "3"])
+    assert cluster_mod.replace_ended_jobs(c, 3) == 1  # job 2 ended: replaced
+    assert c.scaled == [3] and "w2" not in c.worker_spec and len(c.worker_spec) == 3
+    c = _FakeCluster(["1", "2", "3"])
+    assert cluster_mod.replace_ended_jobs(c, 1) == 1  # one case left: not replaced, nothing retired
+    assert c.scaled == [] and set(c.worker_spec) == {"w1", "w3"}
+    # a job dask-jobqueue dropped after its worker left (planned still, no longer started): replaced too
+    c = _FakeCluster(["1", "3"])
+    cluster_mod.replace_ended_jobs(c, 2)
+    del c.workers["w3"]
+    assert cluster_mod.replace_ended_jobs(c, 2) == 1 and "w3" not in c.worker_spec and len(c.worker_spec) == 2
+    monkeypatch.setattr(cluster_mod, "_queued_job_ids", lambda: None)  # squeue failed: nothing touched
+    c = _FakeCluster(["1", "2"])
+    assert cluster_mod.replace_ended_jobs(c, 5) == 0 and c.scaled == [] and len(c.worker_spec) == 2
+
+
+def test_tls_options_need_a_tls_scheduler(tmp_path, capsys):
+    path = write_sweep(tmp_path, grid='"system.seed" = [1, 2]')
+    pem = tmp_path / "x.pem"
+    pem.write_text("not a certificate")
+    assert main(["sweep", str(path), "--tls-cert", str(pem), "--quiet"]) == 2
+    assert "tls://" in capsys.readouterr().err
+    assert main(["sweep", str(path), "--scheduler", "tls://10.0.0.5:8786", "--tls-cert", str(pem), "--quiet"]) == 2
+    assert "--tls-ca-file" in capsys.readouterr().err
+    assert main(["sweep", str(path), "--slurm", "--scheduler", "tls://10.0.0.5:8786", "--walltime", "10",
+                 "--quiet"]) == 2
+    assert "--slurm" in capsys.readouterr().err

@@ -346,19 +346,25 @@ def _queued_job_ids() -> set[str] | None:
 
 def replace_ended_jobs(cluster: Any, jobs: int) -> int:
     """Submit new worker jobs for those that SLURM no longer holds (ended at their time
-    limit, cancelled, failed), keeping ``jobs`` of them; returns how many were replaced.
+    limit, cancelled, failed), up to ``jobs`` of them; returns how many ended.
 
     dask-jobqueue keeps a job that has ended in its plan, so without this a sweep would
-    wait for workers that never come back.
+    wait for workers that never come back. Never shrinks the cluster (a job retired now
+    would interrupt the cases it runs): with fewer cases left than workers, ended jobs are
+    simply not replaced.
     """
     queued = _queued_job_ids()
     if queued is None:
         return 0
+    seen: set = cluster.__dict__.setdefault("_rheodem_seen_jobs", set())
+    seen.update(cluster.workers)
     ended = [name for name, job in list(cluster.workers.items())
              if getattr(job, "job_id", None) and str(job.job_id) not in queued]
+    # jobs whose worker left and that dask-jobqueue already dropped (still planned, never reopened)
+    ended += [name for name in cluster.worker_spec if name in seen and name not in cluster.workers]
     for name in ended:
         cluster.worker_spec.pop(name, None)
-    if ended or len(cluster.worker_spec) < jobs:
+    if len(cluster.worker_spec) < jobs:
         cluster.scale(jobs=jobs)
     return len(ended)
 
