@@ -4,6 +4,7 @@
 - :mod:`rheodem.sweep.identity` -- case identities (what the user set) and 0.2.0 directories;
 - :mod:`rheodem.sweep.cases` -- the case directories: ``case.json``, their state;
 - :mod:`rheodem.sweep.execute` -- running the cases (skip / resume / record failures) on dask;
+- :mod:`rheodem.sweep.cluster` -- SLURM worker jobs for a sweep (dask-jobqueue), TLS, the checks;
 - :mod:`rheodem.sweep.collect` -- one table row per case (``results.csv``, ``results.parquet``);
 - :mod:`rheodem.sweep.tables` -- the results and per-cycle tables, their files;
 - :mod:`rheodem.sweep.series`, :mod:`rheodem.sweep.cycle_series` -- what the figures select and

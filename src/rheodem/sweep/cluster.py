@@ -53,7 +53,7 @@ from rheodem.sweep.spec import SweepError
 
 __all__ = ["CLUSTER_KEYS", "SlurmSettings", "slurm_settings", "parse_walltime", "format_walltime",
            "parse_memory", "make_security", "start_slurm_cluster", "replace_ended_jobs",
-           "check_scheduler_address", "UnencryptedSchedulerWarning", "WORKER_ENV_LINES"]
+           "check_scheduler_address", "UnencryptedSchedulerWarning", "WORKER_ENV_LINES", "with_workers"]
 
 #: Keys of the ``[cluster]`` table and their meaning (the units are in :class:`SlurmSettings`).
 CLUSTER_KEYS: dict[str, str] = {

@@ -24,6 +24,11 @@ exception, and a worker that dies is recorded by the client. The worker function
 :func:`run_case` is module-level (picklable) and imports the engine only when called,
 after setting ``NUMBA_NUM_THREADS=1`` unless the worker's environment sets it.
 
+Where: a local cluster (scheduler, workers and dashboard on 127.0.0.1), an existing scheduler
+(``scheduler=``; a plain ``tcp://`` address of another host warns:
+:func:`rheodem.sweep.cluster.check_scheduler_address`), or SLURM worker jobs started for the
+sweep (``slurm=``: :mod:`rheodem.sweep.cluster`, TLS, ended jobs replaced while cases remain).
+
 Faults (see :mod:`rheodem.sweep.worker_signals` for what dask does):
 
 - :func:`run_case` holds the case's :class:`rheodem.storage.runlock.RunLock` while it works, so
@@ -53,7 +58,7 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Callable
+from typing import IO, TYPE_CHECKING, Any, Callable
 
 from rheodem.storage.checkpoint import CheckpointStore
 from rheodem.storage.runlock import RunLock, RunLockError, lock_status
@@ -63,6 +68,9 @@ from rheodem.sweep.cases import (CASE_FILE, OUTCOME_FILE, RUN_FILES, STATUS_FILE
                                  _remove_run_files, _write_json, case_directory, inspect_case, prepare_case)
 from rheodem.sweep.progress import SweepProgress
 from rheodem.sweep.spec import Case, SweepError, SweepSpec
+
+if TYPE_CHECKING:
+    from rheodem.sweep.cluster import SlurmSettings
 
 __all__ = ["CASE_FILE", "OUTCOME_FILE", "STATUS_FILE", "RUN_FILES", "SweepResult", "SweepProgress",
            "case_directory", "prepare_case", "inspect_case", "run_case", "run_sweep", "start_local_cluster",
@@ -336,7 +344,7 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
               workers: int | None = None, retry_failed: bool = False, quiet: bool = False,
               stream: IO[str] | None = None, refresh: float = 1.0, client: Any = None,
               on_update: Callable[[str], None] | None = None, max_attempts: int = MAX_ATTEMPTS,
-              slurm: Any = None, security: Any = None, job_poll: float = 30.0) -> SweepResult:
+              slurm: SlurmSettings | None = None, security: Any = None, job_poll: float = 30.0) -> SweepResult:
     """Run every case of a sweep on dask.distributed; returns what happened.
 
     Args:
@@ -466,7 +474,12 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
 
             left = len(pending) + len(deferred)
             if left:
-                replace_ended_jobs(cluster, min(slurm.jobs, math.ceil(left / slurm.cores)))
+                try:
+                    replace_ended_jobs(cluster, min(slurm.jobs, math.ceil(left / slurm.cores)))
+                except Exception as exc:  # a glitch of squeue/sbatch must not end the sweep: tried again later
+                    import warnings
+
+                    warnings.warn(f"rheodem sweep: could not replace ended SLURM jobs: {exc}", RuntimeWarning)
 
         pending = set()
         for case in todo:
