@@ -68,6 +68,8 @@ def test_settings_and_the_job_script(tmp_path):
         worker = script.strip().splitlines()[-1]
         assert worker.startswith("exec ") and "--nthreads 1" in worker and "--nworkers 4" in worker
         assert "--tls-ca-file" in worker and "--tls-key" in worker and "--death-timeout 120" in worker
+        # a case may outlive many worker jobs (time limits, pre-emption, scancel) before dask gives up on it
+        assert cluster.scheduler.allowed_failures == cluster_mod.ALLOWED_FAILURES > 3
         # the temporary key for the jobs is readable by its owner only
         shared = tmp_path / "sweep" / ".cluster"
         assert shared.stat().st_mode & 0o077 == 0 and any(shared.iterdir())

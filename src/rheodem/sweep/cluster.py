@@ -51,7 +51,7 @@ from typing import Any
 
 from rheodem.sweep.spec import SweepError
 
-__all__ = ["CLUSTER_KEYS", "SlurmSettings", "slurm_settings", "parse_walltime", "format_walltime",
+__all__ = ["ALLOWED_FAILURES", "CLUSTER_KEYS", "SlurmSettings", "slurm_settings", "parse_walltime", "format_walltime",
            "parse_memory", "make_security", "start_slurm_cluster", "replace_ended_jobs",
            "check_scheduler_address", "UnencryptedSchedulerWarning", "WORKER_ENV_LINES", "with_workers"]
 
@@ -76,6 +76,13 @@ CLUSTER_KEYS: dict[str, str] = {
     "tls_cert": "your certificate (PEM), signed by tls_ca_file",
     "tls_key": "the private key of tls_cert (PEM)",
 }
+
+#: Worker losses a case survives on a SLURM cluster before dask gives up on it (``KilledWorker``;
+#: dask's default is 3). A job ended by its time limit, its pre-emption signal or ``scancel``
+#: closes its workers through their nanny, which the scheduler counts as a loss of the cases
+#: not yet returned (one that had checkpointed and returned ``interrupted`` is not counted);
+#: every rerun resumes from the checkpoint, so a case that spans several jobs needs several.
+ALLOWED_FAILURES = 50
 
 #: Environment of every worker job: one thread per case.
 WORKER_ENV_LINES = ("export NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1",)
@@ -317,7 +324,9 @@ def start_slurm_cluster(settings: SlurmSettings, sweep_dir: str | Path, *, name:
     scheduler_options: dict[str, Any] = {"dashboard_address": "127.0.0.1:0"}
     if settings.scheduler_host:
         scheduler_options["host"] = settings.scheduler_host
-    with warnings.catch_warnings():
+    import dask
+
+    with warnings.catch_warnings(), dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
         warnings.simplefilter("ignore", FutureWarning)
         cluster = SLURMCluster(
             name=name, queue=settings.partition, account=settings.account,
