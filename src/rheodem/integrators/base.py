@@ -21,7 +21,9 @@ integrator:
 - :meth:`Integrator.checkpoint` / :meth:`Integrator.restore` -- its own fields (beyond
   :class:`~rheodem.model.state.State`), so that a restart continues bit for bit;
 - :meth:`Integrator.warnings` -- its stability warnings; :meth:`Integrator.metadata` --
-  what it reports in run.json (its settings and work counters).
+  what it reports in run.json (its settings and work counters);
+- :meth:`Integrator.interactions` -- its per-step record of interacting pairs (optional:
+  the stroboscopic activity and the absorbing stop of oscillatory runs).
 """
 
 from __future__ import annotations
@@ -86,9 +88,10 @@ class Integrator(ABC):
         """Restore what :meth:`checkpoint` returned."""
 
     def interactions(self):
-        """The per-step record of interacting pairs (:class:`rheodem.integrators.overdamped.activity.
-        InteractionRecord`) the driver summarises and resets at each cycle start, or None when
-        the scheme keeps none (then the absorbing stop is not available)."""
+        """The per-step record of interacting pairs that the driver summarises and resets at
+        each cycle start (an ``InteractionRecord`` of
+        :mod:`rheodem.integrators.overdamped.activity`), or None when the scheme keeps none
+        (the inertial one: then the absorbing stop is not available)."""
         return None
 
     def warnings(self) -> list[str]:
