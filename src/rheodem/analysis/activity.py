@@ -48,7 +48,7 @@ from rheodem.model.box import Box
 from rheodem.model.neighbors import find_pairs
 
 __all__ = ["ACTIVITY_COLUMNS", "DEFAULT_THRESHOLD", "NOT_RECORDED", "NO_PAIR_GAP", "StroboscopicActivity", "affine_min_gap",
-           "displacement_stats", "pairs_within", "read_activity", "read_strobe"]
+           "cycle_start_pairs", "displacement_stats", "pairs_within", "read_activity", "read_strobe"]
 
 #: Stroboscopic displacement [a_min] above which a particle counts as active.
 DEFAULT_THRESHOLD = 0.01
@@ -100,18 +100,28 @@ def affine_min_gap(pos: np.ndarray, radii: np.ndarray, box: Box, strain: float, 
     In an absorbing state this is ~h_out: random organisation leaves pairs at the edge of
     the interaction range at the strain extremes (the integrated, not exactly affine,
     positions keep them just outside it)."""
-    amax = float(np.max(radii))
-    rc = 2.0 * amax + reach
-    i, j, r, _ = find_pairs(pos, radii, box, strain, reach + 2.0 * abs(gamma0) * rc + 1e-9)
+    return cycle_start_pairs(pos, radii, box, strain, gamma0, reach, 0.0)[1]
+
+
+def cycle_start_pairs(pos: np.ndarray, radii: np.ndarray, box: Box, strain: float, gamma0: float,
+                      reach: float, h_out: float) -> tuple[int, float]:
+    """``(pairs with gap < h_out, affine_min_gap)`` at a cycle start, from one pair search
+    (``h_out`` <= the candidate cutoff of :func:`affine_min_gap`, which it is for
+    h_out <= reach)."""
+    rc = 2.0 * float(np.max(radii)) + reach
+    cutoff = reach + 2.0 * abs(gamma0) * rc + 1e-9
+    if h_out > cutoff:
+        raise ValueError(f"cycle_start_pairs: h_out {h_out} beyond the candidate cutoff {cutoff}")
+    i, j, r, h = find_pairs(pos, radii, box, strain, cutoff)
     if i.size == 0:
-        return float("inf")
+        return 0, float("inf")
     dx, dy, dz = r[:, 0], r[:, 1], r[:, 2]
     lo, hi = -abs(gamma0) - strain, abs(gamma0) - strain  # gamma - strain over the cycle
     with np.errstate(divide="ignore", invalid="ignore"):
         g = np.where(dy != 0.0, -dx / dy, 0.0)
     g = np.clip(g, lo, hi)
     d = np.sqrt((dx + g * dy) ** 2 + dy ** 2 + dz ** 2)
-    return float(np.min(d - radii[i] - radii[j]))
+    return int(np.count_nonzero(h < h_out)), float(np.min(d - radii[i] - radii[j]))
 
 
 def read_activity(run_dir: str | Path) -> dict[str, np.ndarray] | None:

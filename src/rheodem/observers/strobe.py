@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.analysis.activity import (ACTIVITY_COLUMNS, NO_PAIR_GAP, NOT_RECORDED, affine_min_gap,
-                                       displacement_stats, pairs_within)
+from rheodem.analysis.activity import (ACTIVITY_COLUMNS, NO_PAIR_GAP, NOT_RECORDED, cycle_start_pairs,
+                                       displacement_stats)
 from rheodem.storage.safeio import guard_output
 
 __all__ = ["StroboscopicRecorder"]
@@ -87,10 +87,7 @@ class StroboscopicRecorder:
     # ------------------------------------------------------------------ records
     def start(self, state, strain: float) -> None:
         """The t = 0 frame of a fresh run (no activity row)."""
-        self._write_frame(state, 0.0)
-        self._prev = state.unwrapped.copy()
-        self._prev_pairs = float(pairs_within(state.position, self.system.radius, self.system.box, strain,
-                                              self.h_out))
+        self._new_start(state, strain, 0.0)
 
     def cycle_end(self, state, strain: float, cycle: float,
                   interactions: dict[str, float] | None) -> dict[str, float] | None:
@@ -101,33 +98,37 @@ class StroboscopicRecorder:
 
         Returns the row, or None when the record has no start yet (a run resumed from a
         checkpoint written before the record existed: it starts at this cycle)."""
-        s = self.system
         if self._prev is None:
-            self._write_frame(state, cycle)
-            self._prev = state.unwrapped.copy()
-            self._prev_pairs = float(pairs_within(state.position, s.radius, s.box, strain, self.h_out))
+            self._new_start(state, strain, cycle)
             return None
         row: dict[str, float] = {"step": float(state.step), "t": float(state.time), "cycle": float(cycle)}
         row.update(displacement_stats(self._prev, state.unwrapped, self.threshold))
         row["pairs_h_out_start"] = self._prev_pairs
         if interactions is not None:
             row["interacting_pairs"] = interactions["interacting_pairs"]
-            row["interacting_fraction"] = interactions["interacting_particles"] / s.n
+            row["interacting_fraction"] = interactions["interacting_particles"] / self.system.n
             row["max_pairs_in_range"] = interactions["max_pairs_in_range"]
             row["max_contacts"] = interactions["max_contacts"]
         else:
             for k in ("interacting_pairs", "interacting_fraction", "max_pairs_in_range", "max_contacts"):
                 row[k] = NOT_RECORDED
         quiet = interactions is not None and row["max_pairs_in_range"] == 0 and row["max_contacts"] == 0
-        gap = affine_min_gap(state.position, s.radius, s.box, strain, self.gamma0, s.reach)
+        gap = self._new_start(state, strain, cycle)
         row["affine_min_gap"] = gap if np.isfinite(gap) else NO_PAIR_GAP
         row["absorbing"] = 1.0 if quiet else 0.0
-        self._write_frame(state, cycle)
         self._append_row(row)
-        self._prev = state.unwrapped.copy()
-        self._prev_pairs = float(pairs_within(state.position, s.radius, s.box, strain, self.h_out))
         self.last = row
         return row
+
+    def _new_start(self, state, strain: float, cycle: float) -> float:
+        """A cycle starts at ``state``: its frame, its positions and pairs inside h_out kept for
+        the next row; returns the affine minimum gap of the cycle ahead (one pair search)."""
+        s = self.system
+        pairs, gap = cycle_start_pairs(state.position, s.radius, s.box, strain, self.gamma0, s.reach, self.h_out)
+        self._write_frame(state, cycle)
+        self._prev = state.unwrapped.copy()
+        self._prev_pairs = float(pairs)
+        return gap
 
     def _write_frame(self, state, cycle: float) -> None:
         f = self._file
