@@ -125,7 +125,7 @@ class RunAnalysis(Compute):
         self._rheology = rh
         if not run.segmented:
             self._segments = self._reversal = None
-        self._drift = self._slow_drift(run, rh)
+        self._drift = None if run.segmented else run_slow_drift(run, rh, self.window or 10)
         if rh is not None and not rh.steady:
             self._warnings.append("the plateau drifts significantly (not steady)")
         elif self._drift is not None and not self._drift.steady and math.isfinite(self._drift.drift):
@@ -145,19 +145,6 @@ class RunAnalysis(Compute):
             self._warnings.append("no trajectory frames: no microstructure")
         self._mark_computed()
         return self
-
-    def _slow_drift(self, run: RunDir, rh) -> SlowDrift | None:
-        """The slow-drift test (:mod:`rheodem.analysis.drift`) of eta' per cycle (OS) or of
-        eta_r against strain (SS); None for protocols."""
-        if rh is None or run.segmented:
-            return None
-        floor = 1.0 + 2.5 * float(run.volume_fraction)
-        w = self.window or 10
-        if isinstance(rh, OscillatoryShearRheology):
-            if rh.n_cycles == 0:
-                return None
-            return slow_drift(rh.eta_prime, np.arange(1, rh.n_cycles + 1, dtype=np.float64), w, floor, level=0.975)
-        return slow_drift(rh.eta_series, rh.strain, float(w), floor)
 
     def _analyse_frames(self, run: RunDir, t0: float) -> None:
         times = run.frame_times()
@@ -579,6 +566,20 @@ def analyze_run(path: str | Path | RunDir, **settings: Any) -> RunAnalysis:
     return RunAnalysis(**settings).compute(path)
 
 
+def run_slow_drift(run: RunDir, rh, window: int) -> SlowDrift | None:
+    """The slow-drift test (:mod:`rheodem.analysis.drift`) of a run's rheology: eta' per cycle
+    (OS, at the 97.5 % level of the eta'/eta'' pair) or eta_r against strain (SS), with the
+    floor 1 + 2.5 phi; None without a rheology or a whole cycle."""
+    if rh is None:
+        return None
+    floor = 1.0 + 2.5 * float(run.volume_fraction)
+    if isinstance(rh, OscillatoryShearRheology):
+        if rh.n_cycles == 0:
+            return None
+        return slow_drift(rh.eta_prime, np.arange(1, rh.n_cycles + 1, dtype=np.float64), window, floor, level=0.975)
+    return slow_drift(rh.eta_series, rh.strain, float(window), floor)
+
+
 def summarize_run(run_dir, window: int = 10) -> str:
     """One-line rheology summary of a run directory from its stress log (no trajectory).
 
@@ -600,11 +601,10 @@ def summarize_run(run_dir, window: int = 10) -> str:
             elif not o.steady:
                 verdict = steady_txt(False)
             else:  # the window shows no drift; the slow-drift test asks for more
-                d = slow_drift(o.eta_prime, np.arange(1, o.n_cycles + 1, dtype=np.float64), window,
-                               1.0 + 2.5 * float(run.volume_fraction), level=0.975)
-                verdict = ("steady" if d.steady else
-                           "no drift over the window; fewer than two windows to test a slower one"
-                           if not math.isfinite(d.drift) else "NOT steady (drifting slower than the window)")
+                d = run_slow_drift(run, o, window)
+                verdict = ("no drift over the window; fewer than two windows to test a slower one"
+                           if d is None or not math.isfinite(d.drift) else
+                           "steady" if d.steady else "NOT steady (drifting slower than the window)")
             return (f"{run.path}: |eta*| = {ps.mean:.4g} ± {ps.err:.2g}, eta' = {p1.mean:.4g} ± {p1.err:.2g}, "
                     f"eta'' = {p2.mean:.4g} ± {p2.err:.2g} (last {o.window_cycles} of {o.n_cycles} cycles, "
                     f"{verdict})")
