@@ -36,7 +36,9 @@ from typing import Any
 import numpy as np
 
 from rheodem.figures.relaxation import FIG2_CYCLES, figure_relaxation_law, figure_viscosity_law
+from rheodem.sweep.collect import collect_tables
 from rheodem.sweep.series import FigureError, fit_power_law, load_tables
+from rheodem.sweep.tables import CycleTable
 from rheodem.sweep.relaxation_study import (exact_collapse, fit_laws, law_slope, master_curve_binned,
                                             relaxation_cases, viscosity_at_n)
 
@@ -59,20 +61,19 @@ def _json(v: Any) -> Any:
     return v
 
 
-def cpu_seconds(sweep_dirs: list[Path]) -> dict[str, float]:
-    """CPU seconds of the finished and of the incomplete cases of each sweep (outcome.json)."""
-    out = {}
+def case_cpu_seconds(sweep_dirs: list[Path]) -> dict[str, dict[str, float]]:
+    """CPU seconds of each case (this attempt and the earlier ones of outcome.json), per sweep."""
+    out: dict[str, dict[str, float]] = {}
     for d in sweep_dirs:
-        tot = 0.0
+        per = out.setdefault(d.name, {})
         for oc in (d / "cases").glob("*/outcome.json"):
             try:
                 o = json.loads(oc.read_text())
             except (OSError, ValueError):
                 continue
-            tot += float(o.get("cpu_seconds") or 0.0)
-            prev = o.get("previous") or {}
-            tot += float(prev.get("cpu_seconds") or 0.0) if isinstance(prev, dict) else 0.0
-        out[d.name] = tot
+            prev = o.get("previous")
+            per[oc.parent.name] = float(o.get("cpu_seconds") or 0.0) + (
+                float(prev.get("cpu_seconds") or 0.0) if isinstance(prev, dict) else 0.0)
     return out
 
 
@@ -113,26 +114,23 @@ def main() -> int:
     if not args.no_collect:
         for d in args.sweeps:
             subprocess.run([sys.executable, "-m", "rheodem.cli", "collect", str(d), "--quiet"], check=True)
-    rows, cycles = load_tables([str(d) for d in args.sweeps])
-    # incomplete (still running) cases count with their whole cycles: censored where they end
-    from rheodem.sweep.collect import collect_tables
-
-    all_rows = [r for d in args.sweeps for r in collect_tables(d)[0]]
+    # every case, incomplete (still running) ones too: they count with their whole cycles,
+    # censored where they end
+    tables = [collect_tables(d) for d in args.sweeps]
+    all_rows = [r for rows_, _ in tables for r in rows_]
+    cycles = CycleTable.concat([t for _, t in tables])
     cases = relaxation_cases(all_rows, cycles)
     status = {r["case"]: r.get("status") for r in all_rows}
     args.out.mkdir(parents=True, exist_ok=True)
-    cpu = cpu_seconds(args.sweeps)
-    per_case_cpu = {}
-    for d in args.sweeps:
-        for oc in (d / "cases").glob("*/outcome.json"):
-            try:
-                per_case_cpu[oc.parent.name] = float(json.loads(oc.read_text()).get("cpu_seconds") or 0.0)
-            except (OSError, ValueError):
-                pass
-    pre = fit_laws(cases, n_bootstrap=0).get("_n_half_law")  # for how far n / tau got
+    cpu = case_cpu_seconds(args.sweeps)
+    per_case_cpu = {k: v for per in cpu.values() for k, v in per.items()}
+    laws = {(series or "all"): fit_laws(cases, n_bootstrap=args.bootstrap, series=series)
+            for series in (None, "seeds", "file")}
+    law = laws["all"].get("_n_half_law")
 
     def reached(c) -> float:
-        return c.relaxation.cycles / float(pre.predict(c.sr, c.gamma0)) if pre is not None else float("nan")
+        """How far n / tau got: the cycles run over the n_half law's tau."""
+        return c.relaxation.cycles / float(law.predict(c.sr, c.gamma0)) if law is not None else float("nan")
 
     with (args.out / "law_cases.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -152,13 +150,8 @@ def main() -> int:
                    "n_half_censored": c.relaxation.censored} for c in capped]
     _write_cycles(args.out / "law_cycles.csv", cases, status)
     out: dict[str, Any] = {"capped": out_capped, "cases": len(cases), "finished": sum(status.get(c.case) == "finished" for c in cases),
-                           "cpu_hours": {k: v / 3600 for k, v in cpu.items()}}
-    laws = {}
-    for series in (None, "seeds", "file"):
-        key = series or "all"
-        laws[key] = fit_laws(cases, n_bootstrap=args.bootstrap, series=series)
+                           "cpu_hours": {k: sum(per.values()) / 3600 for k, per in cpu.items()}}
     out["laws"] = laws
-    law = laws["all"].get("_n_half_law")
     # the collapse test with the exact limit
     try:
         col, used = exact_collapse(cases, n_bootstrap=200)
@@ -218,9 +211,9 @@ def main() -> int:
                                      "max": float(np.max(v)), "runs": len(v)} for (s_, g), v in sorted(first.items())]
     (args.out / "law.json").write_text(json.dumps(_json(out), indent=1) + "\n")
     try:
-        figure_relaxation_law(rows if rows else all_rows, args.out / "fig7_relaxation_law.png", cycles,
+        figure_relaxation_law(all_rows, args.out / "fig7_relaxation_law.png", cycles, cases=cases, laws=laws["all"],
                               n_bootstrap=min(args.bootstrap, 500))
-        figure_viscosity_law(all_rows, args.out / "fig2l_viscosity_law.png", cycles, series="seeds")
+        figure_viscosity_law(all_rows, args.out / "fig2l_viscosity_law.png", cycles, series="seeds", cases=cases)
     except FigureError as exc:
         print(f"figures: {exc}", file=sys.stderr)
     _print(out, cases)

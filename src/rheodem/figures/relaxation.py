@@ -50,9 +50,12 @@ def _colours(values: Sequence[float]):
 
 
 def figure_relaxation_law(rows: list[dict[str, Any]], out: str | Path, cycles: Any = None,
-                          n_bootstrap: int = 500) -> Path:
-    cases = _cases(rows, cycles)
-    laws = fit_laws(cases, n_bootstrap=n_bootstrap)
+                          n_bootstrap: int = 500, cases: Sequence[LawCase] | None = None,
+                          laws: dict[str, Any] | None = None) -> Path:
+    """``cases`` and ``laws`` (:func:`~rheodem.sweep.relaxation_study.fit_laws` of them), when
+    the caller has them already, are used instead of being derived from the tables again."""
+    cases = list(cases) if cases is not None else _cases(rows, cycles)
+    laws = laws if laws is not None else fit_laws(cases, n_bootstrap=n_bootstrap)
     law = laws.get("_n_half_law")
     fig, axes = _new_figure(2, 2, width=5.6, height=4.3)
     (ax_a, ax_b), (ax_c, ax_d) = axes
@@ -135,8 +138,9 @@ def figure_relaxation_law(rows: list[dict[str, Any]], out: str | Path, cycles: A
 
 
 def figure_viscosity_law(rows: list[dict[str, Any]], out: str | Path, cycles: Any = None,
-                         ns: Sequence[int] = FIG2_CYCLES, series: str | None = None) -> Path:
-    cases = _cases(rows, cycles)
+                         ns: Sequence[int] = FIG2_CYCLES, series: str | None = None,
+                         cases: Sequence[LawCase] | None = None) -> Path:
+    cases = list(cases) if cases is not None else _cases(rows, cycles)
     if series is not None:
         cases = [c for c in cases if c.packing.startswith("seed" if series == "seeds" else "file")]
     table = viscosity_at_n(cases, ns)
