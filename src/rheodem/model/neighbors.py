@@ -164,11 +164,11 @@ def list_is_stale(max_nonaffine, strain_travel, rc_max, skin):
 
 
 @nb.njit(cache=True)
-def transfer_history(old_i, old_j, old_xi, old_fric, new_i, new_j):
-    """Carry each pair's contact history into a new sorted list (merge join)."""
+def match_pairs(old_i, old_j, new_i, new_j):
+    """For each pair of a rebuilt list, its index in the old list, or -1 for a new pair (both
+    lists sorted by (i, j): one merge join)."""
     p_new = new_i.shape[0]
-    xi = np.zeros((p_new, 3))
-    fric = np.zeros(p_new, np.int8)
+    src = np.full(p_new, -1, np.int64)
     a = 0
     n_old = old_i.shape[0]
     for b in range(p_new):
@@ -177,6 +177,20 @@ def transfer_history(old_i, old_j, old_xi, old_fric, new_i, new_j):
         while a < n_old and (old_i[a] < ib or (old_i[a] == ib and old_j[a] < jb)):
             a += 1
         if a < n_old and old_i[a] == ib and old_j[a] == jb:
+            src[b] = a
+    return src
+
+
+@nb.njit(cache=True)
+def transfer_history(old_i, old_j, old_xi, old_fric, new_i, new_j):
+    """Carry each pair's contact history into a new sorted list (:func:`match_pairs`)."""
+    src = match_pairs(old_i, old_j, new_i, new_j)
+    p_new = new_i.shape[0]
+    xi = np.zeros((p_new, 3))
+    fric = np.zeros(p_new, np.int8)
+    for b in range(p_new):
+        a = src[b]
+        if a >= 0:
             fric[b] = old_fric[a]
             xi[b, 0] = old_xi[a, 0]
             xi[b, 1] = old_xi[a, 1]

@@ -28,6 +28,7 @@ import numba as nb
 import numpy as np
 
 from rheodem.integrators.overdamped.solver import G_ACTIVE, G_H
+from rheodem.model.neighbors import match_pairs
 
 A_MAX_PAIRS, A_MAX_CONTACTS, A_LAST_PAIRS, A_LAST_CONTACTS, A_DROPPED, A_SOLVES = range(6)
 N_ACC = 6
@@ -62,20 +63,21 @@ def record_interactions(geo, pair_i, pair_j, seen_pair, seen_part, acc):
 
 @nb.njit(cache=True)
 def transfer_seen(old_i, old_j, old_seen, new_i, new_j, acc):
-    """The ``seen_pair`` flags on a rebuilt (sorted) list; pairs that interacted this cycle
-    and are not on the new list are added to ``acc[A_DROPPED]``."""
+    """The ``seen_pair`` flags on a rebuilt (sorted) list (:func:`~rheodem.model.neighbors.match_pairs`);
+    pairs that interacted this cycle and are not on the new list are added to ``acc[A_DROPPED]``."""
+    src = match_pairs(old_i, old_j, new_i, new_j)
     seen = np.zeros(new_i.shape[0], np.int8)
-    b = 0
-    n_new = new_i.shape[0]
+    dropped = 0
     for a in range(old_i.shape[0]):
-        ia = old_i[a]
-        ja = old_j[a]
-        while b < n_new and (new_i[b] < ia or (new_i[b] == ia and new_j[b] < ja)):
-            b += 1
-        if b < n_new and new_i[b] == ia and new_j[b] == ja:
+        if (old_seen[a] & SEEN_CYCLE) != 0:
+            dropped += 1
+    for b in range(new_i.shape[0]):
+        a = src[b]
+        if a >= 0:
             seen[b] = old_seen[a]
-        elif (old_seen[a] & SEEN_CYCLE) != 0:
-            acc[A_DROPPED] += 1
+            if (old_seen[a] & SEEN_CYCLE) != 0:
+                dropped -= 1
+    acc[A_DROPPED] += dropped
     return seen
 
 
