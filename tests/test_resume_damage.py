@@ -360,3 +360,49 @@ def test_a_read_only_file_system_is_reported_before_any_work(tmpfs, base, capsys
     assert {p.name: p.read_bytes() for p in d.iterdir()} == before
     code = main(["run", str(cfg), "--out", str(mnt / "new"), "--quiet"])
     assert code == 74 and f"cannot write {mnt / 'new'}" in capsys.readouterr().err
+
+
+def _without_threads(cfg: dict) -> dict:
+    out = json.loads(json.dumps(cfg))
+    del out["integrator"]["threads"]
+    return out
+
+
+def test_a_run_started_before_a_key_existed_resumes_when_the_key_is_at_its_default(run, capsys):
+    """A run recorded by a version without ``[integrator] threads`` (run.json and both
+    checkpoints lack the key) resumes under this one, to the uninterrupted result."""
+    from rheodem.storage.checkpoint import CheckpointStore
+
+    cfg, ref, d, _ = run
+    meta = run_json(d)
+    older = _without_threads(meta["config"])
+    meta["config"] = older
+    (d / "run.json").write_text(json.dumps(meta, indent=2))
+    ck = CheckpointStore(d).load()
+    store = CheckpointStore(d, config_json=json.dumps(older))
+    for _ in range(2):  # both generations hold the older configuration
+        store.save(ck.arrays, ck.meta)
+    assert "threads" not in json.loads(CheckpointStore(d).load().config_json)["integrator"]
+    code, err = resume(cfg, d, capsys)
+    assert code == 0, err
+    assert_same_outputs(ref, d)
+    assert "threads" in run_json(d)["config"]["integrator"]  # recorded as run from here on
+
+
+def test_as_recorded_accepts_only_added_keys_at_their_defaults():
+    from rheodem.config import as_recorded, resolve_config
+
+    cur = resolve_config({"flow": {"type": "steady", "shear_rate": 0.01, "strain": 1.0}})
+    old = _without_threads(cur)
+    assert as_recorded(cur, old) == old
+    assert as_recorded(cur, cur) == cur
+    set_one = resolve_config({"flow": {"type": "steady", "shear_rate": 0.01, "strain": 1.0},
+                              "integrator": {"threads": 1}})
+    assert as_recorded(set_one, old) is None  # the new key set to a value of its own: another run
+    extra = json.loads(json.dumps(old))
+    extra["integrator"]["removed_key"] = 1
+    shaped = as_recorded(cur, extra)
+    assert shaped is not None and shaped != extra  # a key removed since: the comparison fails
+    other = json.loads(json.dumps(old))
+    other["flow"]["shear_rate"] = 0.02
+    assert as_recorded(cur, other) != other

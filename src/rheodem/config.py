@@ -534,6 +534,41 @@ def _resolve_scheme(cfg: dict[str, Any]) -> None:
         integ["cg_tolerance"] = DEFAULT_CG_TOLERANCE[integ["scheme"]]
 
 
+def as_recorded(current: dict[str, Any], recorded: dict[str, Any]) -> dict[str, Any] | None:
+    """``current`` (a resolved configuration) without the keys a run recorded with an older
+    version's resolved configuration ``recorded`` lacks, when each such key holds its schema
+    default (a key added since, whose default is what the older version did); None when a
+    missing key holds another value or ``recorded`` has a section ``current`` lacks.
+
+    A resume compares ``as_recorded(current, recorded)`` with ``recorded``: a run started
+    before ``[integrator] threads`` existed resumes under a version that has it, as long as the
+    new keys are left at their defaults. A key that ``recorded`` has and ``current`` lacks, or any
+    value that differs, still makes the two configurations different.
+    """
+    if set(recorded) - set(current):
+        return None
+    out: dict[str, Any] = {}
+    for section, table in current.items():
+        old = recorded.get(section)
+        if not isinstance(table, dict) or not isinstance(old, dict):
+            if section in recorded:
+                out[section] = table
+            elif SCHEMA.get(section) is None or table:
+                return None
+            continue
+        fields = SCHEMA.get(section, {})
+        kept = {}
+        for key, value in table.items():
+            if key in old:
+                kept[key] = value
+                continue
+            field = fields.get(key)
+            if field is None or field.default is REQUIRED or field.default != value:
+                return None
+        out[section] = kept
+    return out
+
+
 def read_toml(path: str | Path, what: str = "configuration file") -> dict[str, Any]:
     """Parse a TOML file; a missing file or bad TOML raises :class:`ConfigError` naming it."""
     path = Path(path)

@@ -58,7 +58,7 @@ import numpy as np
 
 from rheodem import __version__
 from rheodem.storage.checkpoint import CheckpointError, CheckpointMissing, CheckpointStore, canonical_config_json
-from rheodem.config import load_config, resolve_config
+from rheodem.config import as_recorded, load_config, resolve_config
 from rheodem.sections import as_config
 from rheodem.errors import SimulationError
 from rheodem.protocol.flow import Flow
@@ -298,6 +298,7 @@ class Simulation:
         """A new checkpoint generation of the current state, recording how many stress rows
         and frames the outputs hold (checked on resume); refused if the lock is lost."""
         self._check_lock(heartbeat=True)
+        self._log.sync()  # every row the checkpoint counts is on disk before it
         st = self.state
         arrays = {f"state.{k}": v for k, v in st.to_arrays().items()}
         arrays.update({f"integrator.{k}": v for k, v in self.integrator.checkpoint().items()})
@@ -313,15 +314,17 @@ class Simulation:
         self._last_checkpoint = {"step": int(st.step), "t": float(st.time), "rows": rows, "frames": frames,
                                  "written": _now()}
 
-    def _load_checkpoint(self, store: CheckpointStore):
+    def _load_checkpoint(self, store: CheckpointStore, expected_config_json: str | None = None):
         """Restore the newest usable checkpoint generation; returns it (its ``meta`` holds
-        the row and frame counts of the outputs at that time).
+        the row and frame counts of the outputs at that time). ``expected_config_json``: the
+        configuration the checkpoints must hold when it is not today's (a run started before
+        keys that are at their defaults today, :func:`rheodem.config.as_recorded`).
 
         Raises:
             SimulationError: no usable generation (the message names each file and what to do).
         """
         try:
-            ck = store.load()
+            ck = store.load(expected_config_json)
         except CheckpointMissing as exc:
             raise _Unrecorded(f"--resume: {exc}") from None
         except CheckpointError as exc:
@@ -524,8 +527,15 @@ class Simulation:
                 before the checkpoint (the message names the file and what to do).
         """
         old = self._read_run_json()
+        expected = None  # the checkpoints' configuration: today's, or today's as the run recorded it
         if old is not None:
-            if canonical_config_json(json.dumps(old.get("config"), default=_json_default)) != self._config_json:
+            recorded = old.get("config")
+            shaped = as_recorded(self.cfg, recorded) if isinstance(recorded, dict) else None
+            recorded_json = canonical_config_json(json.dumps(recorded, default=_json_default))
+            if recorded_json != self._config_json and shaped is not None and \
+                    canonical_config_json(json.dumps(shaped, default=_json_default)) == recorded_json:
+                expected = recorded_json  # started before keys that are at their defaults here
+            elif recorded_json != self._config_json:
                 where = old.get("config_path")
                 raise _Unrecorded(
                     f"--resume: {self.run_dir / 'run.json'} holds a run of a different configuration"
@@ -534,7 +544,7 @@ class Simulation:
                       "another --out")
             self._started = old.get("started") or self._started
             self._resumes = [r for r in (old.get("resumes") or []) if isinstance(r, dict)]
-        ck = self._load_checkpoint(store)
+        ck = self._load_checkpoint(store, expected)
         if old is None:
             try:
                 self._started = json.loads(ck.meta.get("header") or "{}").get("started") or self._started
