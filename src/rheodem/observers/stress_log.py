@@ -1,7 +1,8 @@
 """Stress samples -> ``stress.csv`` (summary) and ``stress_tensors.csv`` (full tensors).
 
-Rows are appended chunk by chunk, flushed and fsynced before the checkpoint that
-follows them, so every row before a checkpoint is on disk. A kill, a crash or a full
+Rows are appended chunk by chunk (written through to the operating system at once, so a
+killed process loses none of them) and fsynced before the checkpoint that follows them
+(:meth:`StressLog.sync`), so every row before a checkpoint is on disk. A kill, a crash or a full
 disk can leave a cut-off or garbage tail after the last checkpoint; on resume
 :func:`rheodem.storage.integrity.repair_outputs` cuts the files back to the checkpoint (and
 refuses damage before it) before :meth:`StressLog.open` appends to them again.
@@ -65,6 +66,7 @@ class StressLog:
         self.rows = 0
         self.extra_columns = tuple(extra_columns)
         self.columns = SUMMARY_COLUMNS + self.extra_columns
+        self._unsynced = False
 
     def open(self, resume: bool = False, rows: int = 0) -> None:
         """Fresh run (``resume=False``): create both files with their headers. Resume: the
@@ -85,8 +87,9 @@ class StressLog:
             self.rows = int(rows)
 
     def append(self, rows: np.ndarray, extra: dict[str, np.ndarray] | None = None) -> None:
-        """Append sample rows (kernel layout) to both files, flushed and fsynced; ``extra``
-        holds one array per extra column (``extra_columns``).
+        """Append sample rows (kernel layout) to both files, flushed to the operating system
+        (:meth:`sync` puts them on disk); ``extra`` holds one array per extra column
+        (``extra_columns``).
 
         Raises:
             OutputError: disk full, read-only or no permission (names the file); the rows
@@ -99,10 +102,34 @@ class StressLog:
         if self.extra_columns:
             summary = np.column_stack([summary] + [np.asarray(extra[c], dtype=float) for c in self.extra_columns])
         for path, table in ((self.summary_path, summary), (self.tensor_path, tensors)):
-            text = "".join(f"{int(r[0])}," + ",".join(f"{v:.16g}" for v in r[1:]) + "\n" for r in table)
+            text = format_rows(table)
             with guard_output(path):
                 with path.open("a") as fh:
                     fh.write(text)
-                    fh.flush()
-                    os.fsync(fh.fileno())
         self.rows += len(rows)
+        self._unsynced = True
+
+    def sync(self) -> None:
+        """fsync both files (before a checkpoint records their row count): one pair of
+        fsyncs per checkpoint rather than per chunk, which cost ~3 % of a short-step run.
+
+        Raises:
+            OutputError: the files cannot be synced (names the file).
+        """
+        if not self._unsynced:
+            return
+        for path in (self.summary_path, self.tensor_path):
+            with guard_output(path):
+                with path.open("a") as fh:
+                    os.fsync(fh.fileno())
+        self._unsynced = False
+
+
+def format_rows(table: np.ndarray) -> str:
+    """CSV text of a sample table: the first column as an integer (the step), the others with
+    ``%.16g``; one %-format of the whole table (a per-value f-string cost ~2 us a value)."""
+    n_rows, n_cols = table.shape
+    if n_rows == 0:
+        return ""
+    line = "%d" + ",%.16g" * (n_cols - 1) + "\n"
+    return (line * n_rows) % tuple(table.ravel().tolist())
