@@ -327,3 +327,49 @@ def test_a_case_running_in_another_process_waits_for_it(tmp_path):
     th.join(timeout=60)
     res = box["res"]
     assert res.ok and res.outcomes[spec.cases[0].hash]["action"] == "started"
+
+
+LONG_SS = FAULT_SS.replace("strain = 0.25", "strain = 1.0").replace(
+    "checkpoint_interval = 0.2", "checkpoint_interval = 1e9")
+
+
+def test_sigterm_to_the_sweep_command_checkpoints_the_running_case(tmp_path):
+    """SIGTERM to ``rheodem sweep`` itself (a SLURM step or a batch system ending the command,
+    `kill` from a shell) stops it like Ctrl-C: the local cluster's worker checkpoints its
+    running case at the signal (not at its last periodic checkpoint: there is none here), the
+    command exits 143, and running it again resumes the case from there."""
+    from run_helpers import start, wait_for
+
+    from rheodem.storage.runlock import lock_status
+
+    path = write_sweep(tmp_path, grid='"system.seed" = [1, 2]', base=LONG_SS)
+    out = tmp_path / "sweep"
+    proc = start("sweep", str(path), "--out", str(out), "--workers", "1", "--quiet")
+
+    def running_case():
+        cases = out / "cases"
+        if not cases.exists():
+            return None
+        for d in cases.iterdir():
+            rows = d / "stress.csv"
+            if lock_status(d).running and rows.exists() and rows.stat().st_size > 20000:
+                return d
+        return None
+
+    case = wait_for(running_case, 180, "a case running well into its loop", proc)
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 143, err
+    assert "stopped by SIGTERM" in err and "the same command resumes" in err, err
+    meta = json.loads((case / "run.json").read_text())
+    assert meta["status"] == "interrupted", meta.get("status")
+    step = meta["checkpoint"]["step"]
+    assert step > 0  # checkpointed at the signal: the only periodic checkpoint was the first one
+    assert not lock_status(case).running
+    again = subprocess.run([sys.executable, "-m", "rheodem.cli", "sweep", str(path), "--out", str(out), "--workers",
+                            "1", "--quiet"], capture_output=True, text=True, timeout=600,
+                           env=dict(os.environ, NUMBA_NUM_THREADS="1"))
+    assert again.returncode == 0, again.stderr
+    outcome = json.loads((case / "outcome.json").read_text())
+    assert outcome["status"] == "finished" and outcome["action"] == "resumed", outcome
+    assert outcome["resumed_from"]["step"] == step

@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -181,6 +182,48 @@ def _execution(args: argparse.Namespace, spec):
     return with_workers(settings, args.workers), security
 
 
+class SweepStopped(KeyboardInterrupt):
+    """SIGTERM or SIGHUP to ``rheodem sweep``: raised in the main thread, so that the sweep's
+    clean-up runs as on Ctrl-C (a KeyboardInterrupt, which no ``except Exception`` swallows)."""
+
+    def __init__(self, signal_name: str):
+        super().__init__(signal_name)
+        self.signal_name = signal_name
+
+
+@contextlib.contextmanager
+def _signals_stop_the_sweep(names: tuple[str, ...] = ("SIGTERM", "SIGHUP")):
+    """SIGTERM and SIGHUP end the sweep the way Ctrl-C does: :class:`SweepStopped` in the main
+    thread, so ``run_sweep`` closes its cluster, whose workers ask their running cases to
+    checkpoint and wait for them (:mod:`rheodem.sweep.worker_signals`). Python's default for
+    these signals ends the process at once, and the local cluster's workers with it, losing
+    every running case's work since its last periodic checkpoint. The first signal resets the
+    handlers of SIGTERM, SIGHUP and SIGINT to the default: a second one ends the process at
+    once. A signal ignored on entry (``nohup``) stays ignored. Off the main thread: nothing."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    nums = [getattr(signal, n) for n in names if hasattr(signal, n)]
+    before = {n: signal.getsignal(n) for n in nums}
+
+    def handler(signum, frame):
+        for n in nums + [signal.SIGINT]:
+            signal.signal(n, signal.SIG_DFL)
+        raise SweepStopped(signal.Signals(signum).name)
+
+    for n in nums:
+        if before[n] is not signal.SIG_IGN:
+            signal.signal(n, handler)
+    try:
+        yield
+    finally:
+        for n, h in before.items():
+            signal.signal(n, h if h is not None else signal.SIG_DFL)
+
+
 def sweep_main(args: argparse.Namespace) -> int:
     """Entry of ``rheodem sweep``."""
     from rheodem.sweep.spec import SweepError, load_sweep
@@ -214,10 +257,16 @@ def sweep_main(args: argparse.Namespace) -> int:
 
         from rheodem.sweep.execute import run_sweep
 
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _signals_stop_the_sweep():
             warnings.showwarning = _warning_printer(warnings.showwarning)
             result = run_sweep(spec, sweep_dir, scheduler=args.scheduler, workers=args.workers,
                                retry_failed=args.retry_failed, quiet=args.quiet, slurm=slurm, security=security)
+    except SweepStopped as exc:
+        from rheodem.storage.interrupt import exit_code
+
+        print(f"rheodem sweep: stopped by {exc.signal_name}: the running cases were asked to checkpoint; "
+              f"the same command resumes the sweep ({sweep_dir})", file=sys.stderr)
+        return exit_code(exc.signal_name)
     except ImportError as exc:
         print(f"rheodem sweep: {exc}; install the sweep extra: pip install 'rheodem[sweep]'", file=sys.stderr)
         return 2
