@@ -14,12 +14,13 @@ here="$(cd "$(dirname "$0")" && pwd)"
 rheodem="${RHEODEM:-rheodem}"
 python="${PYTHON:-python}"
 export NUMBA_NUM_THREADS="${NUMBA_NUM_THREADS:-1}"
-study="${STUDY:-threshold_repulsive threshold_none adhesive_long steady_os_repulsive steady_os_adhesive steady_ss_repulsive steady_ss_adhesive}"
+study="${STUDY:-threshold_repulsive threshold_none threshold_repulsive_long threshold_none_long adhesive_long steady_os_repulsive steady_os_adhesive steady_ss_repulsive steady_ss_adhesive}"
 status=0
 for name in $study; do
   "$rheodem" sweep "$here/$name.toml" "$@" || status=1     # a failed case does not stop the study
 done
 "$python" "$here/threshold.py" "$here/threshold_repulsive" "$here/threshold_none" \
+  "$here/threshold_repulsive_long" "$here/threshold_none_long" \
   --steady "$here"/steady_os_repulsive "$here"/steady_os_adhesive "$here"/steady_ss_repulsive "$here"/steady_ss_adhesive \
   --adhesive "$here/adhesive_long" --out "$here/results"
 exit $status

@@ -2,11 +2,14 @@
 run (issue: "Above the reversibility threshold").
 
     python examples/threshold/threshold.py examples/threshold/threshold_repulsive \
-        examples/threshold/threshold_none --adhesive examples/threshold/adhesive_long \
+        examples/threshold/threshold_none examples/threshold/threshold_repulsive_long \
+        examples/threshold/threshold_none_long --adhesive examples/threshold/adhesive_long \
         --out examples/threshold/results
 
 Reads the sweep directories (``rheodem collect`` is run on them, caches used; running cases
-count with their whole cycles, as still relaxing unless they are steady), the relaxation
+count with their whole cycles, as still relaxing unless they are steady; a run of a later
+directory supersedes one of the same kind, amplitude and packing from an earlier one once it
+has run at least as many cycles: the long-window runs of the bracket), the relaxation
 law's table (``examples/paper/results/law_cases.csv``) and the quick study's adhesive OS
 table for the phase map, and writes to ``--out``:
 
@@ -184,6 +187,24 @@ def _figure_adhesive_long(series, res, out: Path, quick_cycles: Path | None) -> 
     _save(fig, out)
 
 
+def _latest_runs(cases, order: dict[str, int]):
+    """One run per (kind, gamma0, packing): the one from the latest sweep directory on the
+    command line that has it (a long-window run, threshold_*_long, supersedes the screen's
+    21-cycle run) once it has run at least as many cycles; returns (the kept runs, the
+    superseded runs' case hashes)."""
+    best: dict[tuple, Any] = {}
+    for c in cases:
+        key = (c.kind, c.gamma0, c.packing)
+        b = best.get(key)
+        if b is None:
+            best[key] = c
+            continue
+        later, earlier = (c, b) if order.get(c.case, 0) > order.get(b.case, 0) else (b, c)
+        best[key] = later if later.relaxation.cycles >= earlier.relaxation.cycles else earlier
+    kept = [c for c in cases if best[(c.kind, c.gamma0, c.packing)] is c]
+    return kept, sorted(c.case for c in cases if best[(c.kind, c.gamma0, c.packing)] is not c)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("sweeps", nargs="+", type=Path, help="threshold sweep directories")
@@ -203,7 +224,8 @@ def main() -> int:
     tables = [collect_tables(d) for d in dirs]
     rows = [r for rows_, _ in tables for r in rows_]
     cycles = CycleTable.concat([t for _, t in tables])
-    cases = threshold_cases(rows, cycles)
+    cases, superseded = _latest_runs(threshold_cases(rows, cycles), {r["case"]: k for k, (rs, _) in enumerate(tables)
+                                                                      for r in rs})
     status = {r["case"]: r.get("status") for r in rows}
     costs = case_costs(dirs)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -247,7 +269,8 @@ def main() -> int:
     out: dict[str, Any] = {"threshold": est_d,
                            "amplitudes": {k: amplitude_table(cases, k) for k in ("repulsive", "none")},
                            "cost_per_cycle": cost_table,
-                           "runs": len(cases), "finished": sum(status.get(c.case) == "finished" for c in cases),
+                           "runs": len(cases), "superseded_runs": superseded,
+                           "finished": sum(status.get(c.case) == "finished" for c in cases),
                            "cpu_hours": sum((x.get("cpu_seconds") or 0.0) for x in costs.values()) / 3600.0}
     long_rows: list[dict[str, Any]] = []
     if args.adhesive is not None and (args.adhesive / "cases").exists():
