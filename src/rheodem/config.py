@@ -516,14 +516,12 @@ def _resolve_scheme(cfg: dict[str, Any]) -> None:
     if integ["scheme"] == "auto":
         integ["scheme"] = "heun_events" if kind == "oscillatory" else "euler"
     if kind in PROTOCOL_FLOWS and integ["type"] == "overdamped":
-        if integ["scheme"] == "heun_events":
-            raise ConfigError(f'[integrator] scheme: "heun_events" follows steady and oscillatory shear only; a '
-                              f'"{kind}" flow runs with "euler" (or "auto") or, without imposed stress, "heun"')
         stress = cfg["flow"]["shear_stress"] is not None or (
             kind == "sequence" and any(s["shear_stress"] is not None for s in cfg["flow"]["segments"]))
         if stress and integ["scheme"] == "heun":
-            raise ConfigError('[integrator] scheme: imposed stress is integrated with Euler steps (the rate is '
-                              'solved at each step, LF_DEM\'s method); set scheme = "euler" or "auto"')
+            raise ConfigError('[integrator] scheme: imposed stress is integrated with "heun_events" or Euler steps '
+                              '(the rate is solved at each stage, LF_DEM\'s method), not "heun"; set scheme = '
+                              '"heun_events", "euler" or "auto"')
         if stress and not integ["adaptive"]:
             raise ConfigError("[integrator] adaptive: imposed stress needs adaptive steps (the step lands on "
                               "strains; a fixed dt cannot)")

@@ -50,7 +50,7 @@ import numba as nb
 import numpy as np
 
 from rheodem.model.box import lab_image, wrap_offset, wrap_positions_shifts
-from rheodem.protocol.flow import rate_at, strain_at
+from rheodem.protocol.flow import F_AMP, F_CODE, STRESS, rate_at, strain_at
 from rheodem.model.forces.pairs import N_STATS, P_H_IN
 from rheodem.integrators.overdamped.activity import record_interactions, transfer_seen
 from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_FREE, coulomb_switch, finish_step,
@@ -58,9 +58,12 @@ from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_F
 from rheodem.integrators.overdamped.crossings import (crossing_weights, find_crossings, gap_error, list_gaps,
                                                       nonaffine_error)
 from rheodem.integrators.overdamped.control import (C_DT_MAX, C_DT_MIN, C_GAP, C_GAPTOL, C_MAXITER, C_RTOL,
-                                                    C_STRAIN, C_THREADS, C_TOL, W_CROSSINGS, W_REBUILDS, W_REJECTED,
-                                                    W_STEPS, W_VIOL, clip_target, count_solve, on_sample_time,
-                                                    radius_range)
+                                                    C_STRAIN, C_THREADS, C_TOL, SEG_C0, SEG_CLOCK, SEG_END_SAMPLE,
+                                                    W_CROSSINGS, W_LAND_MISMATCH, W_LANDINGS, W_REBUILDS,
+                                                    W_REJECTED, W_STEPS, W_VIOL, clip_target_from, count_solve,
+                                                    on_sample_from, radius_range)
+from rheodem.integrators.overdamped.heun import LAND_TOL, LAND_TOL_CG
+from rheodem.integrators.overdamped.imposed_stress import split_rate_solve
 from rheodem.integrators.overdamped.solver import active_pairs, factor_blocks, pcg_factored
 from rheodem.integrators.samples import sample_row
 from rheodem.model.neighbors import build_pairs, list_is_stale, transfer_history
@@ -115,21 +118,76 @@ def _solve_start(pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly
 
 
 @nb.njit(cache=True)
+def _stress_start(pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz, delta, dt, prm, geo,
+                  mode, ft_applied, ft_trial, status, y0, phi, sigma, rate_guess, stokes_diag, b, b0, inv_blocks,
+                  U0, Uh, U1,
+                  rtol, maxiter, want_stress, stress, stats, xi1, fric1, aux_stress, aux_stats, aux_xi, aux_fric,
+                  aux_ft, work, cg_work, refactor, threads=1):
+    """:func:`_solve_start` under imposed stress: the two solves of
+    :func:`..imposed_stress.split_rate_solve` (pairs inside their cutoffs at ``pos``) and the
+    rate that gives ``sigma`` (``rate_guess``: the last rate, for the solve at a guessed rate);
+    the Coulomb switches and repeats as there. Returns (rate, max sliding speed, closing time
+    of the nearest gap)."""
+    prepare_step(pos, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz, delta, dt, prm,
+                 geo, mode, ft_applied, status, False, True, threads)
+    act = active_pairs(geo, pair_i, pair_j)
+    volume = lx * ly * lz
+    rate = 0.0
+    vslide = 0.0
+    t_gap = 1e300
+    for attempt in range(3):
+        if refactor or attempt > 0:
+            factor_blocks(geo, act, stokes_diag, inv_blocks, threads)
+        rate = split_rate_solve(pos, radius, pair_i, pair_j, geo, act, ft_applied, mode, xi, prm, ly, volume, y0,
+                                phi, sigma, dt, stokes_diag, status, False, rate_guess, b, b0, inv_blocks, U0, Uh, U,
+                                U1,
+                                cg_work, aux_stress, aux_stats, aux_xi, aux_fric, aux_ft, rtol, maxiter, work,
+                                threads)
+        stress[:, :, :] = 0.0
+        viol, vslide, t_gap = finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate, dt,
+                                          want_stress, stress, stats, xi1, fric1, ft_trial)
+        if viol == 0 or attempt == 2:
+            break
+        work[W_VIOL] += 1
+        coulomb_switch(mode, geo, ft_applied, ft_trial)
+    return rate, vslide, t_gap
+
+
+@nb.njit(cache=True, inline="always")
+def _strain_clock_step(bound, rate, togo, land_tol):
+    """A step on a strain clock from the step control's ``bound`` and the rate at the step's
+    start: (step, lands on the target) -- the step reaching the strain ``togo`` when the bound
+    does, half of it when the bound reaches more than half (two even steps rather than a long
+    one and a sliver), else the bound."""
+    r = abs(rate)
+    if r > 0.0 and r * bound >= togo * (1.0 - land_tol):
+        return togo / r, True
+    if r > 0.0 and 2.0 * r * bound > togo:
+        return 0.5 * togo / r, False
+    return bound, False
+
+
+@nb.njit(cache=True)
 def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag,
                    pair_i, pair_j, xi, fric, nonaffine, max_na, travel, strain_total,
                    lx, ly, lz, y0, phi, fp, t, dt_cur, dt_next, step, t_stop, max_steps,
                    sample_dt, frame_dt, t_end, reach, skin, initial, samples, work,
+                   seg, strain, rate, U0, Uh,
                    status, h0, mode1, xi1, fric1, U_prev, K2_prev, t_prev, factors, factor_age,
-                   irec, seen_pair, seen_part):
+                   Uh_prev, Uh2_prev, dt_start, irec, seen_pair, seen_part):
     """Advance from ``t`` (velocities ``U`` solved there, for a step ``dt_cur``) to ``t_stop``
     or by ``max_steps`` steps; the arguments are those of
-    :func:`rheodem.integrators.overdamped.heun.advance_heun` plus the scheme's own:
-    per-pair ``status`` (interaction flags of the solve at ``t``), ``h0`` (gaps there),
-    ``mode1``, ``xi1``, ``fric1`` (contact modes and history of that solve), ``U_prev``
-    (the velocities of the previous step's start, for the warm start) and ``t_prev`` (its
-    time, a 1-array), and the interaction record of :mod:`.activity` (``irec``,
-    ``seen_pair``, ``seen_part``). Returns those of ``advance_heun`` plus the per-pair arrays
-    and ``seen_pair``."""
+    :func:`rheodem.integrators.overdamped.heun.advance_heun` (the segment vector ``seg``, the
+    state ``strain`` and ``rate`` and the imposed-stress parts ``U0``, ``Uh``) plus the
+    scheme's own: per-pair ``status`` (interaction flags of the solve at ``t``), ``h0`` (gaps
+    there), ``mode1``, ``xi1``, ``fric1`` (contact modes and history of that solve), ``U_prev``
+    and ``K2_prev`` (the disturbance velocities of the previous step's two stages, for the warm
+    start; under imposed stress its U_0 parts, and ``Uh_prev``, ``Uh2_prev`` its U_h parts),
+    ``t_prev`` (its time, a 1-array), ``dt_start`` (the step the implicit springs of the solve
+    at ``t`` used, a 1-array) and the interaction record of :mod:`.activity` (``irec``,
+    ``seen_pair``, ``seen_part``). ``t_stop``, ``sample_dt``, ``frame_dt``, ``t_end`` are on the
+    segment's clock. Returns those of ``advance_heun`` (``strain`` and ``rate`` after
+    ``n_samples``) plus the per-pair arrays and ``seen_pair``."""
     n = pos.shape[0]
     volume = lx * ly * lz
     amin, amax = radius_range(radius)
@@ -161,26 +219,56 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
     n_cross = 0
     mean_w = 0.0
     solve_first = initial
+    # segment clock and imposed stress (rate and strain are state; else functions of time)
+    strain_clock = seg[SEG_CLOCK] != 0.0
+    c0 = seg[SEG_C0]
+    end_sample = seg[SEG_END_SAMPLE] != 0.0
+    stressed = fp[F_CODE] == STRESS
+    sigma = fp[F_AMP]
+    m = n if stressed else 0
+    mp = P if stressed else 0
+    b0 = np.zeros((m, 6))
+    U1 = np.zeros((m, 6))
+    U0_2 = np.zeros((m, 6))
+    Uh_2 = np.zeros((m, 6))
+    aux_stress = np.zeros((6, 3, 3))
+    aux_stats = np.zeros(N_STATS)
+    aux_xi, aux_fric, aux_ft = np.zeros((mp, 3)), np.zeros(mp, np.int8), np.zeros((mp, 3))
+    land_tol = LAND_TOL if LAND_TOL > LAND_TOL_CG * rtol else LAND_TOL_CG * rtol
+    if not stressed:
+        strain = strain_at(fp, t)
+        rate = rate_at(fp, t)
+    rate_last = rate
     while True:
         if not solve_first:
-            if t >= t_stop - eps_t or steps_here >= max_steps:
+            clock = strain_total if strain_clock else t
+            if clock >= t_stop - eps_t or steps_here >= max_steps:
                 break
-            target = clip_target(t, sample_dt, frame_dt, t_end, eps_t)
-            strain = strain_at(fp, t)
-            rate = rate_at(fp, t)
+            target = clip_target_from(clock, c0, sample_dt, frame_dt, t_end, eps_t)
+            if not stressed:
+                strain = strain_at(fp, t)
+                rate = rate_at(fp, t)
             friction_here = _has_friction(mode1)
             free_part[:] = False
             for p in range(P):
                 if (status[p] & S_FREE) != 0:
                     free_part[pair_i[p]] = True
                     free_part[pair_j[p]] = True
+            landing = False
+            togo = target - clock
             while True:
                 h = dt_cur
+                if strain_clock:
+                    h, landing = _strain_clock_step(dt_cur, rate, togo, land_tol)
                 t_new = t + h
-                if abs(t_new - target) <= eps_t:
+                if not strain_clock and abs(t_new - target) <= eps_t:
                     t_new = target
-                strain_new = strain_at(fp, t_new)
-                rate_new = rate_at(fp, t_new)
+                if stressed:  # the predictor's strain: Euler with the rate at the start
+                    strain_new = strain + rate * h
+                    rate_new = rate
+                else:
+                    strain_new = strain_at(fp, t_new)
+                    rate_new = rate_at(fp, t_new)
                 # ---- stage 2 at the predicted positions, the pairs and modes of stage 1
                 for i in range(n):
                     for c in range(3):
@@ -189,26 +277,49 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                 # of k1 advanced with the rate of change of the previous step's two stages
                 # (same interacting pairs there, so no crossing jump is extrapolated)
                 f = h / (t - t_prev[0]) if t_prev[0] < t else 0.0
-                for i in range(n):
-                    for c in range(6):
-                        k2[i, c] = U[i, c] + f * (K2_prev[i, c] - U_prev[i, c])
-                    k2[i, 0] += rate_new * (pos_p[i, 1] - y0) - rate * (pos[i, 1] - y0)
-                    k2[i, 5] += -0.5 * (rate_new - rate)
+                if stressed:  # the same for the two parts (U_h: unit rate; U_0: no affine part)
+                    for i in range(n):
+                        for c in range(6):
+                            U0_2[i, c] = U0[i, c] + f * (K2_prev[i, c] - U_prev[i, c])
+                            Uh_2[i, c] = Uh[i, c] + f * (Uh2_prev[i, c] - Uh_prev[i, c])
+                        Uh_2[i, 0] += pos_p[i, 1] - pos[i, 1]
+                else:
+                    for i in range(n):
+                        for c in range(6):
+                            k2[i, c] = U[i, c] + f * (K2_prev[i, c] - U_prev[i, c])
+                        k2[i, 0] += rate_new * (pos_p[i, 1] - y0) - rate * (pos[i, 1] - y0)
+                        k2[i, 5] += -0.5 * (rate_new - rate)
                 for p in range(P):
                     mode[p] = mode1[p]
                 prepare_step(pos_p, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz,
                              wrap_offset(strain_new * ly, lx), h, prm, geo, mode, ft_applied, status, True, True,
                              threads)
                 act = active_pairs(geo, pair_i, pair_j)
-                right_hand_side(pos_p, radius, pair_i, pair_j, geo, ft_applied, prm, ly, rate_new, y0, stokes_diag,
-                                b, status, True, threads)
-                if factor_age[0] >= REFACTOR_EVERY:
-                    factor_blocks(geo, act, stokes_diag, inv_blocks, threads)
-                    factor_age[0] = 0
-                it, res = pcg_factored(k2, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter, cg_work[0],
-                                       cg_work[1], cg_work[2], cg_work[3], threads)
-                count_solve(work, it, res)
+                if stressed:
+                    if factor_age[0] >= REFACTOR_EVERY:
+                        factor_blocks(geo, act, stokes_diag, inv_blocks, threads)
+                        factor_age[0] = 0
+                    # the rate at stage 2 that gives sigma with the stage's pairs and modes
+                    rate_new = split_rate_solve(pos_p, radius, pair_i, pair_j, geo, act, ft_applied, mode, xi, prm,
+                                                ly, volume, y0, phi, sigma, h, stokes_diag, status, True, rate, b, b0,
+                                                inv_blocks, U0_2, Uh_2, k2, U1, cg_work, aux_stress, aux_stats,
+                                                aux_xi, aux_fric, aux_ft, rtol, maxiter, work, threads)
+                else:
+                    right_hand_side(pos_p, radius, pair_i, pair_j, geo, ft_applied, prm, ly, rate_new, y0,
+                                    stokes_diag, b, status, True, threads)
+                    if factor_age[0] >= REFACTOR_EVERY:
+                        factor_blocks(geo, act, stokes_diag, inv_blocks, threads)
+                        factor_age[0] = 0
+                    it, res = pcg_factored(k2, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter, cg_work[0],
+                                           cg_work[1], cg_work[2], cg_work[3], threads)
+                    count_solve(work, it, res)
                 err = nonaffine_error(U, k2, pos, pos_p, rate, rate_new, y0, h, free_part) / tol
+                if stressed:
+                    # the strain's estimate h/2 |rate2 - rate1| as the relative displacement of
+                    # two touching particles (their separation 2 a_max)
+                    er = h * abs(rate_new - rate) * amax / tol
+                    if er > err:
+                        err = er
                 if ctl[C_GAPTOL] < 1e300:
                     eg = gap_error(U, k2, pos, pos_p, rate, rate_new, y0, h, geo, pair_i, pair_j, prm[P_H_IN],
                                     ctl[C_GAPTOL], status)
@@ -224,11 +335,39 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                 if dt_cur < ctl[C_DT_MIN]:
                     dt_cur = ctl[C_DT_MIN]
                 if friction_here:
-                    _solve_start(pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz,
-                                 wrap_offset(strain * ly, lx), dt_cur, prm, geo, mode1, ft_applied, ft_trial, status,
-                                 rate, y0, stokes_diag, b, inv_blocks, rtol, maxiter, False, stress, stats, xi1,
-                                 fric1, work, cg_work, True, threads)
-            # ---- accept: contact history with the mean slip of the two stages
+                    dt_s = dt_cur
+                    if strain_clock:
+                        dt_s, lands_s = _strain_clock_step(dt_cur, rate, togo, land_tol)
+                    dt_start[0] = dt_s
+                    if stressed:
+                        rate, vs_s, tg_s = _stress_start(
+                            pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz,
+                            wrap_offset(strain * ly, lx), dt_s, prm, geo, mode1, ft_applied, ft_trial, status, y0,
+                            phi, sigma, rate, stokes_diag, b, b0, inv_blocks, U0, Uh, U1, rtol, maxiter, False, stress,
+                            stats, xi1, fric1, aux_stress, aux_stats, aux_xi, aux_fric, aux_ft, work, cg_work, True,
+                            threads)
+                    else:
+                        _solve_start(pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz,
+                                     wrap_offset(strain * ly, lx), dt_s, prm, geo, mode1, ft_applied, ft_trial,
+                                     status, rate, y0, stokes_diag, b, inv_blocks, rtol, maxiter, False, stress,
+                                     stats, xi1, fric1, work, cg_work, True, threads)
+            # ---- accept: the step moved (h_move; under imposed stress the strain with the mean rate)
+            h_move = h
+            if stressed:
+                if landing and rate + rate_new != 0.0:
+                    # the step whose mean rate reaches the sample strain exactly; the stages used h
+                    # (and the start's springs dt_start): a relative difference O(h), which leaves
+                    # the step second order (module docstring)
+                    h_move = 2.0 * togo / abs(rate + rate_new)
+                    mis = abs(h_move - h) / h_move
+                    if friction_here and abs(h_move - dt_start[0]) / h_move > mis:
+                        mis = abs(h_move - dt_start[0]) / h_move
+                    work[W_LANDINGS] += 1
+                    if mis > work[W_LAND_MISMATCH]:
+                        work[W_LAND_MISMATCH] = mis
+                    t_new = t + h_move
+                strain_new = strain + 0.5 * h_move * (rate + rate_new)
+            # contact history with the mean slip of the two stages
             if friction_here:
                 finish_step(k2, pos_p, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate_new, h, False,
                             stress, stats, xi2, fric2, ft_trial)
@@ -251,7 +390,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                 yi = pos[i, 1]
                 unwrapped[i, 0] += lab_image(unwrapped[i, 1], yi, ly) * ly * dgamma
                 for c in range(3):
-                    dd = 0.5 * h * (U[i, c] + k2[i, c])
+                    dd = 0.5 * h_move * (U[i, c] + k2[i, c])
                     pos_p[i, c] = pos[i, c] + dd
                     unwrapped[i, c] += dd
                     nonaffine[i, c] += dd
@@ -266,18 +405,29 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
             if n_cross > 0:
                 crossing_weights(pair_i, pair_j, weight_sum, weight_cnt, mean_w, weight)
             work[W_CROSSINGS] += n_cross
-            h_last = h
+            h_last = h_move
             for i in range(n):
                 for c in range(3):
                     pos[i, c] = pos_p[i, c]
-                for c in range(6):
-                    U_prev[i, c] = U[i, c]
-                    K2_prev[i, c] = k2[i, c]
-                # as disturbances of the undisturbed flow (at x, t and at x*, t + h)
-                U_prev[i, 0] -= rate * (pos[i, 1] - y0)
-                U_prev[i, 5] += 0.5 * rate
-                K2_prev[i, 0] -= rate_new * (pos_p_y[i] - y0)
-                K2_prev[i, 5] += 0.5 * rate_new
+                if stressed:
+                    for c in range(6):
+                        U_prev[i, c] = U0[i, c]
+                        K2_prev[i, c] = U0_2[i, c]
+                        Uh_prev[i, c] = Uh[i, c]
+                        Uh2_prev[i, c] = Uh_2[i, c]
+                    Uh_prev[i, 0] -= pos[i, 1] - y0
+                    Uh_prev[i, 5] += 0.5
+                    Uh2_prev[i, 0] -= pos_p_y[i] - y0
+                    Uh2_prev[i, 5] += 0.5
+                else:
+                    for c in range(6):
+                        U_prev[i, c] = U[i, c]
+                        K2_prev[i, c] = k2[i, c]
+                    # as disturbances of the undisturbed flow (at x, t and at x*, t + h)
+                    U_prev[i, 0] -= rate * (pos[i, 1] - y0)
+                    U_prev[i, 5] += 0.5 * rate
+                    K2_prev[i, 0] -= rate_new * (pos_p_y[i] - y0)
+                    K2_prev[i, 5] += 0.5 * rate_new
             t_prev[0] = t
             # wrap with the new offset; every stored velocity gets the Lees–Edwards jump
             wrap_positions_shifts(pos, lx, ly, lz, wrap_offset(strain_new * ly, lx), shift)
@@ -285,9 +435,17 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
             for i in range(n):
                 if shift[i] != 0.0:
                     k2[i, 0] -= shift[i] * jump
+                    if stressed:
+                        Uh_2[i, 0] -= shift[i] * ly
             travel += abs(dgamma)
             strain_total += abs(dgamma)
             t = t_new
+            if stressed:
+                strain = strain_new
+                rate = rate_new
+                if strain_clock and abs(strain_total - target) <= eps_t:
+                    strain_total = target
+            rate_last = rate_new
             step += 1
             steps_here += 1
             factor_age[0] += 1
@@ -302,30 +460,45 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                 for c in range(6):
                     U[i, c] = k2[i, c]
                 U[i, 0] += rate_new * (pos[i, 1] - pos_p_y[i] + shift[i] * ly)
+                if stressed:
+                    for c in range(6):
+                        U0[i, c] = U0_2[i, c]
+                        Uh[i, c] = Uh_2[i, c]
+                    Uh[i, 0] += pos[i, 1] - pos_p_y[i] + shift[i] * ly
         fresh = solve_first  # no stage-2 factors to reuse yet
         if fresh:
             toggled[:] = 0
         solve_first = False
         # ---- the velocities at t with the pairs inside their cutoffs here (next step's k1)
-        final = t >= t_end - eps_t
-        strain = strain_at(fp, t)
-        rate = rate_at(fp, t)
+        clock = strain_total if strain_clock else t
+        final = clock >= t_end - eps_t
+        if not stressed:
+            strain = strain_at(fp, t)
+            rate = rate_at(fp, t)
         delta = wrap_offset(strain * ly, lx)
-        on_sample = on_sample_time(t, sample_dt, eps_t)
+        on_sample = on_sample_from(clock, c0, sample_dt, eps_t) or (final and end_sample)
         if final:
             dt = ctl[C_DT_MIN]
+            dt_cur = dt
         else:
             dt = dt_next if dt_next > ctl[C_DT_MIN] else ctl[C_DT_MIN]
             if dt > ctl[C_DT_MAX]:
                 dt = ctl[C_DT_MAX]
             if abs(rate) > 0.0 and ctl[C_STRAIN] / abs(rate) < dt:
                 dt = ctl[C_STRAIN] / abs(rate)
-            target = clip_target(t, sample_dt, frame_dt, t_end, eps_t)
-            if t + dt >= target - eps_t:
-                dt = target - t
-            elif t + 2.0 * dt > target:  # two even steps rather than a long and a sliver
-                dt = 0.5 * (target - t)
-        dt_cur = dt
+            target = clip_target_from(clock, c0, sample_dt, frame_dt, t_end, eps_t)
+            if strain_clock:
+                # dt_cur is the step control's bound; the springs take the step the last rate
+                # gives (the step itself follows from the rate solved here)
+                dt_cur = dt
+                dt, lands_s = _strain_clock_step(dt, rate, target - clock, land_tol)
+            else:
+                if t + dt >= target - eps_t:
+                    dt = target - t
+                elif t + 2.0 * dt > target:  # two even steps rather than a long and a sliver
+                    dt = 0.5 * (target - t)
+                dt_cur = dt
+        dt_start[0] = dt
         rebuilt = list_is_stale(max_na, travel, rc_max, skin)
         if rebuilt:
             new_i, new_j = build_pairs(pos, radius, lx, ly, lz, delta, reach + skin, threads)
@@ -341,6 +514,8 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
             mode1 = np.zeros(P, np.int8)
             xi1 = np.zeros((P, 3))
             fric1 = np.zeros(P, np.int8)
+            if stressed:
+                aux_xi, aux_fric, aux_ft = np.zeros((P, 3)), np.zeros(P, np.int8), np.zeros((P, 3))
             nonaffine[:, :] = 0.0
             max_na = 0.0
             travel = 0.0
@@ -348,10 +523,17 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
         refactor = fresh or rebuilt
         if refactor:
             factor_age[0] = 0
-        vslide, t_gap = _solve_start(pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz, delta,
-                                     dt, prm, geo, mode1, ft_applied, ft_trial, status, rate, y0, stokes_diag, b,
-                                     inv_blocks, rtol, maxiter, on_sample, stress, stats, xi1, fric1, work, cg_work,
-                                     refactor, threads)
+        if stressed:
+            rate, vslide, t_gap = _stress_start(
+                pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz, delta, dt, prm, geo, mode1,
+                ft_applied, ft_trial, status, y0, phi, sigma, rate, stokes_diag, b, b0, inv_blocks, U0, Uh, U1, rtol,
+                maxiter, on_sample, stress, stats, xi1, fric1, aux_stress, aux_stats, aux_xi, aux_fric, aux_ft,
+                work, cg_work, refactor, threads)
+        else:
+            vslide, t_gap = _solve_start(pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz,
+                                         delta, dt, prm, geo, mode1, ft_applied, ft_trial, status, rate, y0,
+                                         stokes_diag, b, inv_blocks, rtol, maxiter, on_sample, stress, stats, xi1,
+                                         fric1, work, cg_work, refactor, threads)
         record_interactions(geo, pair_i, pair_j, seen_pair, seen_part, irec)
         pair_status(geo, prm, status)
         if not rebuilt:  # pairs that crossed in this step follow their gaps in the next one
@@ -360,10 +542,14 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                     status[p] |= S_FREE
         list_gaps(pos, radius, pair_i, pair_j, lx, ly, lz, delta, h0)
         if n_cross > 0:
-            # the crossings: the new interactions act for the part of the step after them
+            # the crossings: the new interactions act for the part of the step after them (under
+            # imposed stress on the non-affine velocities: the rate's jump acts from the next step)
             for i in range(n):
                 for c in range(3):
-                    dd = h_last * weight[i] * (U[i, c] - k2[i, c])
+                    du = U[i, c] - k2[i, c]
+                    if stressed and c == 0:
+                        du -= (rate - rate_last) * (pos[i, 1] - y0)
+                    dd = h_last * weight[i] * du
                     pos[i, c] += dd
                     unwrapped[i, c] += dd
                     nonaffine[i, c] += dd
@@ -381,14 +567,15 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
         if not final and ctl[C_GAP] * t_gap < dt_next:
             dt_next = ctl[C_GAP] * t_gap
     return (pair_i, pair_j, xi, fric, max_na, travel, strain_total, t, dt_cur, dt_next, step, n_samples,
-            status, h0, mode1, xi1, fric1, seen_pair)
+            strain, rate, status, h0, mode1, xi1, fric1, seen_pair)
 
 
 class EventsScheme:
     """The per-pair and warm-start arrays of :func:`advance_events`, carried between calls
-    and into the checkpoint (``ev_*`` fields)."""
+    and into the checkpoint (``ev_*`` fields; the U_h parts of the warm start only under
+    imposed stress)."""
 
-    def __init__(self, system):
+    def __init__(self, system, stressed: bool = False):
         n = system.n
         self.status = np.zeros(0, np.int8)
         self.h0 = np.zeros(0)
@@ -400,6 +587,10 @@ class EventsScheme:
         self.factors = np.zeros((n, 6, 6))
         self.factor_age = np.array([REFACTOR_EVERY], np.int64)  # factor at the first step
         self.t_prev = np.array([np.inf])  # no previous step yet
+        m = n if stressed else 0
+        self.Uh_prev = np.zeros((m, 6))
+        self.Uh2_prev = np.zeros((m, 6))
+        self.dt_start = np.zeros(1)
 
     def _sized(self, P: int) -> None:
         if self.status.shape[0] != P:
@@ -410,19 +601,23 @@ class EventsScheme:
             self.fric1 = np.zeros(P, np.int8)
 
     def advance(self, *args, record):
+        """``args``: those of :func:`advance_events` up to ``Uh``; returns its first 14 results."""
         self._sized(args[9].shape[0])
         res = advance_events(*args, self.status, self.h0, self.mode1, self.xi1, self.fric1, self.U_prev,
-                             self.K2_prev, self.t_prev, self.factors, self.factor_age, record.acc,
-                             record.sized(args[9].shape[0]), record.seen_part)
-        self.status, self.h0, self.mode1, self.xi1, self.fric1, record.seen_pair = res[12:]
-        return res[:12]
+                             self.K2_prev, self.t_prev, self.factors, self.factor_age, self.Uh_prev, self.Uh2_prev,
+                             self.dt_start, record.acc, record.sized(args[9].shape[0]), record.seen_part)
+        self.status, self.h0, self.mode1, self.xi1, self.fric1, record.seen_pair = res[14:]
+        return res[:14]
 
     def checkpoint(self) -> dict[str, np.ndarray]:
-        return {"ev_status": self.status.copy(), "ev_h0": self.h0.copy(), "ev_mode1": self.mode1.copy(),
-                "ev_xi1": self.xi1.copy(), "ev_fric1": self.fric1.copy(), "ev_U_prev": self.U_prev.copy(),
-                "ev_K2_prev": self.K2_prev.copy(),
-                "ev_factors": self.factors.copy(), "ev_factor_age": self.factor_age.copy(),
-                "ev_t_prev": self.t_prev.copy()}
+        out = {"ev_status": self.status.copy(), "ev_h0": self.h0.copy(), "ev_mode1": self.mode1.copy(),
+               "ev_xi1": self.xi1.copy(), "ev_fric1": self.fric1.copy(), "ev_U_prev": self.U_prev.copy(),
+               "ev_K2_prev": self.K2_prev.copy(),
+               "ev_factors": self.factors.copy(), "ev_factor_age": self.factor_age.copy(),
+               "ev_t_prev": self.t_prev.copy(), "ev_dt_start": self.dt_start.copy()}
+        if self.Uh_prev.shape[0]:
+            out.update(ev_Uh_prev=self.Uh_prev.copy(), ev_Uh2_prev=self.Uh2_prev.copy())
+        return out
 
     def restore(self, fields: dict[str, np.ndarray]) -> None:
         self.status = np.array(fields["ev_status"], np.int8)
@@ -435,3 +630,8 @@ class EventsScheme:
         self.factors[:] = fields["ev_factors"]
         self.factor_age[:] = fields["ev_factor_age"]
         self.t_prev[:] = fields["ev_t_prev"]
+        if "ev_dt_start" in fields:  # (a checkpoint of rate control before stress support: not read there)
+            self.dt_start[:] = fields["ev_dt_start"]
+        if self.Uh_prev.shape[0]:
+            self.Uh_prev[:] = fields["ev_Uh_prev"]
+            self.Uh2_prev[:] = fields["ev_Uh2_prev"]

@@ -4,6 +4,10 @@ At fixed configuration and step the right-hand side is affine in the rate, b(rat
 rate b_h + b_f, and so are the velocities, U = U_0 + rate U_h: two solves (each warm-started
 from its value at the previous step) and the particle stress at (U_0, 0) and (U_0 + U_h, 1)
 give the rate at which Sigma_xy equals the target (:mod:`.heun`'s docstring has the algebra).
+:func:`stress_controlled_solve` is the Euler scheme's solve (pairs within their cutoffs,
+implicit springs); :func:`split_rate_solve` the same decomposition at a prepared geometry with
+factored block-Jacobi blocks, for each stage of ``heun_events`` (:mod:`.events`; the pairs
+and modes of the stage, frozen or not).
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ import numpy as np
 
 from rheodem.integrators.overdamped.assembly import coulomb_switch, finish_step, prepare_step, right_hand_side
 from rheodem.integrators.overdamped.control import W_VIOL, count_solve
-from rheodem.integrators.overdamped.solver import active_pairs, block_preconditioner, pcg
+from rheodem.integrators.overdamped.solver import active_pairs, block_preconditioner, pcg, pcg_factored
 
 
 @nb.njit(cache=True, inline="always")
@@ -84,3 +88,53 @@ def stress_controlled_solve(pos, radius, species, coef, prm, stokes_diag, pair_i
         work[W_VIOL] += 1
         coulomb_switch(mode, geo, ft_applied, ft_trial)
     return rate, vslide, t_gap
+
+
+@nb.njit(cache=True)
+def split_rate_solve(pos, radius, pair_i, pair_j, geo, act, ft_applied, mode, xi, prm, ly, volume, y0, phi, sigma,
+                     dt, stokes_diag, status, frozen, rate_guess, b, b0, fac, U0, Uh, U, U1, cg_work, aux_stress,
+                     aux_stats, aux_xi, aux_fric, aux_ft, rtol, maxiter, work, threads=1):
+    """LF_DEM's decomposition at a prepared geometry (``geo``, ``act``, ``ft_applied``, ``mode``
+    from :func:`..assembly.prepare_step` with ``status`` / ``frozen``) and the factored blocks
+    ``fac``. The two solves are those of U_h = R^-1 b_h (unit rate) and of U_g = R^-1 (b_f +
+    rate_guess b_h) (the velocities at a guess of the rate: the solve of rate control, which
+    a warm start U_0 + rate_guess U_h from the last stage makes as short as there; a solve of
+    U_0 = R^-1 b_f alone would be as long as from scratch, its right-hand side being small);
+    then U_0 = U_g - rate_guess U_h. ``U0``, ``Uh`` hold the warm starts and receive the parts,
+    ``U`` the velocities U_0 + rate U_h at the rate whose Sigma_xy (symmetrised, Stokes part
+    ``rate (1 + 2.5 phi)`` included) is ``sigma``. Returns the rate."""
+    n = pos.shape[0]
+    right_hand_side(pos, radius, pair_i, pair_j, geo, ft_applied, prm, ly, 0.0, y0, stokes_diag, b0,
+                    status, frozen, threads)
+    right_hand_side(pos, radius, pair_i, pair_j, geo, ft_applied, prm, ly, 1.0, y0, stokes_diag, b,
+                    status, frozen, threads)
+    for i in range(n):
+        for c in range(6):
+            b[i, c] -= b0[i, c]  # b_h
+            b0[i, c] += rate_guess * b[i, c]  # b_f + rate_guess b_h
+            U1[i, c] = U0[i, c] + rate_guess * Uh[i, c]
+    it, res = pcg_factored(Uh, b, geo, act, stokes_diag, fac, rtol, maxiter, cg_work[0], cg_work[1], cg_work[2],
+                           cg_work[3], threads)
+    count_solve(work, it, res)
+    it, res = pcg_factored(U1, b0, geo, act, stokes_diag, fac, rtol, maxiter, cg_work[0], cg_work[1], cg_work[2],
+                           cg_work[3], threads)
+    count_solve(work, it, res)
+    for i in range(n):
+        for c in range(6):
+            U0[i, c] = U1[i, c] - rate_guess * Uh[i, c]
+    aux_stress[:, :, :] = 0.0
+    finish_step(U0, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, 0.0, dt, True, aux_stress,
+                aux_stats, aux_xi, aux_fric, aux_ft)
+    s0 = pair_shear_stress(aux_stress) / volume
+    for i in range(n):
+        for c in range(6):
+            U1[i, c] = U0[i, c] + Uh[i, c]
+    aux_stress[:, :, :] = 0.0
+    finish_step(U1, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, 1.0, dt, True, aux_stress,
+                aux_stats, aux_xi, aux_fric, aux_ft)
+    s1 = pair_shear_stress(aux_stress) / volume
+    rate = (sigma - s0) / (s1 - s0 + (1.0 + 2.5 * phi))
+    for i in range(n):
+        for c in range(6):
+            U[i, c] = U0[i, c] + rate * Uh[i, c]
+    return rate

@@ -4,7 +4,8 @@ every solve, one of three position updates (``[integrator] scheme``):
 - ``"heun_events"`` (:mod:`.events`): Heun's predictor–corrector with the set of
   interacting pairs held fixed over each step, the crossings of the interaction cutoffs
   located inside the step and corrected, and the step set by an embedded local-error
-  estimate; the default in oscillatory shear;
+  estimate; the default in oscillatory shear and under imposed shear stress (the rate solved
+  at both stages, LF_DEM's two-solve decomposition; segments and strain clocks as below);
 - ``"heun"``, ``"euler"`` (:mod:`.heun`): rheodem 0.1's displacement-bounded steps; Euler
   also under imposed shear stress (the rate solved at every step, :mod:`.heun`).
 
@@ -97,7 +98,7 @@ class OverdampedIntegrator(Integrator):
         self.record = InteractionRecord(n, non_hydrodynamic_reach(system.prm))
         if self.scheme == "heun_events":
             from rheodem.integrators.overdamped.events import EventsScheme
-            self._events = EventsScheme(system)
+            self._events = EventsScheme(system, self._stressed)
         else:
             self._events = None
 
@@ -187,8 +188,8 @@ class OverdampedIntegrator(Integrator):
                 state.time, self.dt_cur, self.dt_next, state.step, t_stop, max_steps, sample_dt,
                 frame_dt, t_end, s.reach, s.skin, initial, samples, self.work_counters)
         if self._events is not None:
-            res = self._events.advance(*args, record=self.record)
-            strain, rate = self.flow.strain(res[7]), self.flow.rate(res[7])
+            res = self._events.advance(*args, segv, state.strain, state.rate, self.U0, self.Uh, record=self.record)
+            strain, rate = res[12], res[13]
             res = res[:12]
         else:
             rec = self.record
