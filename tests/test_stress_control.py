@@ -51,8 +51,6 @@ def test_bad_protocol_input_fails_before_any_work_naming_the_key(tmp_path, flow,
 
 
 @pytest.mark.parametrize("raw,key", [
-    ({"flow": {"type": "stress", "shear_stress": 0.1}, "integrator": {"scheme": "heun_events"}},
-     "[integrator] scheme"),
     ({"flow": {"type": "stress", "shear_stress": 0.1}, "integrator": {"scheme": "heun"}}, "[integrator] scheme"),
     ({"flow": {"type": "reversal", "pre_strain": 1.0}, "integrator": {"type": "inertial"}}, "[integrator] type"),
     ({"flow": {"type": "stress", "shear_stress": 2.0, "stress_units": "repulsion"}, "repulsion": {"sr": 1.0}},
@@ -78,7 +76,7 @@ def test_stress_units_scale_the_target_like_lfdem():
     cfg = resolve_config({"flow": {"type": "stress", "shear_stress": 3.0, "stress_units": "critical_load"},
                           "contact": {"critical_load": 0.02}})
     assert make_schedule(cfg, Flow.from_config(cfg["flow"], cfg)).segments[0].flow.amplitude == pytest.approx(0.06)
-    assert resolve_config({"flow": {"type": "stress", "shear_stress": 0.1}})["integrator"]["scheme"] == "euler"
+    assert resolve_config({"flow": {"type": "stress", "shear_stress": 0.1}})["integrator"]["scheme"] == "heun_events"
 
 
 # ------------------------------------------------------------------ the solve at fixed configuration

@@ -162,7 +162,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                        "located and corrected, and local error control), \"heun\" (predictor-"
                                        "corrector with displacement-bounded steps, two solves, second order), "
                                        "\"euler\" (one solve, first order) or \"auto\" (heun_events in oscillatory "
-                                       "shear, euler in steady shear)",
+                                       "shear and under imposed stress, euler in steady shear); under imposed "
+                                       "stress heun_events or euler (the rate solved at every stage)",
                         choices=("auto", "heun_events", "heun", "euler")),
         "error_tolerance": Field("float", 1.0e-4, "heun_events: largest local error of a step, on the "
                                                   "non-affine displacement [a_min]", 0.0, 1.0, lo_open=True),
@@ -360,7 +361,7 @@ def _cross_checks(cfg: dict[str, Any], raw: dict[str, Any], base_dir: Path | Non
             raise ConfigError("[repulsion]: give exactly one of 'force' (F_r > 0) or 'sr' (Sr_repl > 0)")
 
 
-#: Flow types built from segments (the overdamped integrator, Euler steps for stress control).
+#: Flow types built from segments (the overdamped integrator; heun_events or Euler steps for stress control).
 PROTOCOL_FLOWS = ("stress", "reversal", "sequence")
 #: Keys of one [flow] segments entry.
 SEGMENT_KEYS = ("shear_rate", "shear_stress", "strain", "duration", "samples", "label")
@@ -509,15 +510,24 @@ def _check_threads(threads: int | None) -> None:
                           f"Python to allow more), got {threads}")
 
 
+def _imposes_stress(flow: dict[str, Any]) -> bool:
+    """A stress, reversal or sequence flow with an imposed shear stress (in some segment)."""
+    if flow["type"] not in PROTOCOL_FLOWS:
+        return False
+    return flow["shear_stress"] is not None or (
+        flow["type"] == "sequence" and any(s["shear_stress"] is not None for s in flow["segments"]))
+
+
 def _resolve_scheme(cfg: dict[str, Any]) -> None:
     """Resolve ``scheme = "auto"`` and the scheme's default strain step (recorded as used)."""
     integ = cfg["integrator"]
+    if integ["scheme"] == "auto" and _imposes_stress(cfg["flow"]):  # (benchmarks/bench_stress_scheme.py)
+        integ["scheme"] = "heun_events"
     kind = cfg["flow"]["type"]
     if integ["scheme"] == "auto":
         integ["scheme"] = "heun_events" if kind == "oscillatory" else "euler"
     if kind in PROTOCOL_FLOWS and integ["type"] == "overdamped":
-        stress = cfg["flow"]["shear_stress"] is not None or (
-            kind == "sequence" and any(s["shear_stress"] is not None for s in cfg["flow"]["segments"]))
+        stress = _imposes_stress(cfg["flow"])
         if stress and integ["scheme"] == "heun":
             raise ConfigError('[integrator] scheme: imposed stress is integrated with "heun_events" or Euler steps '
                               '(the rate is solved at each stage, LF_DEM\'s method), not "heun"; set scheme = '

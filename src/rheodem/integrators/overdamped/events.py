@@ -174,7 +174,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                    sample_dt, frame_dt, t_end, reach, skin, initial, samples, work,
                    seg, strain, rate, U0, Uh,
                    status, h0, mode1, xi1, fric1, U_prev, K2_prev, t_prev, factors, factor_age,
-                   Uh_prev, Uh2_prev, dt_start, irec, seen_pair, seen_part):
+                   Uh_prev, Uh2_prev, carry, irec, seen_pair, seen_part):
     """Advance from ``t`` (velocities ``U`` solved there, for a step ``dt_cur``) to ``t_stop``
     or by ``max_steps`` steps; the arguments are those of
     :func:`rheodem.integrators.overdamped.heun.advance_heun` (the segment vector ``seg``, the
@@ -183,8 +183,9 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
     there), ``mode1``, ``xi1``, ``fric1`` (contact modes and history of that solve), ``U_prev``
     and ``K2_prev`` (the disturbance velocities of the previous step's two stages, for the warm
     start; under imposed stress its U_0 parts, and ``Uh_prev``, ``Uh2_prev`` its U_h parts),
-    ``t_prev`` (its time, a 1-array), ``dt_start`` (the step the implicit springs of the solve
-    at ``t`` used, a 1-array) and the interaction record of :mod:`.activity` (``irec``,
+    ``t_prev`` (its time, a 1-array), ``carry`` (a 2-array: the step the implicit springs of
+    the solve at ``t`` used, and under imposed stress the crossing correction of the strain
+    not yet on the segment clock) and the interaction record of :mod:`.activity` (``irec``,
     ``seen_pair``, ``seen_part``). ``t_stop``, ``sample_dt``, ``frame_dt``, ``t_end`` are on the
     segment's clock. Returns those of ``advance_heun`` (``strain`` and ``rate`` after
     ``n_samples``) plus the per-pair arrays and ``seen_pair``."""
@@ -338,7 +339,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                     dt_s = dt_cur
                     if strain_clock:
                         dt_s, lands_s = _strain_clock_step(dt_cur, rate, togo, land_tol)
-                    dt_start[0] = dt_s
+                    carry[0] = dt_s
                     if stressed:
                         rate, vs_s, tg_s = _stress_start(
                             pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz,
@@ -354,14 +355,14 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
             # ---- accept: the step moved (h_move; under imposed stress the strain with the mean rate)
             h_move = h
             if stressed:
-                if landing and rate + rate_new != 0.0:
+                if landing and rate + rate_new != 0.0 and togo - carry[1] > 0.0:
                     # the step whose mean rate reaches the sample strain exactly; the stages used h
-                    # (and the start's springs dt_start): a relative difference O(h), which leaves
+                    # (and the start's springs carry[0]): a relative difference O(h), which leaves
                     # the step second order (module docstring)
-                    h_move = 2.0 * togo / abs(rate + rate_new)
+                    h_move = 2.0 * (togo - carry[1]) / abs(rate + rate_new)
                     mis = abs(h_move - h) / h_move
-                    if friction_here and abs(h_move - dt_start[0]) / h_move > mis:
-                        mis = abs(h_move - dt_start[0]) / h_move
+                    if friction_here and abs(h_move - carry[0]) / h_move > mis:
+                        mis = abs(h_move - carry[0]) / h_move
                     work[W_LANDINGS] += 1
                     if mis > work[W_LAND_MISMATCH]:
                         work[W_LAND_MISMATCH] = mis
@@ -439,6 +440,9 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                         Uh_2[i, 0] -= shift[i] * ly
             travel += abs(dgamma)
             strain_total += abs(dgamma)
+            if stressed:  # the last crossing correction of the strain joins the clock here
+                strain_total += carry[1]
+                carry[1] = 0.0
             t = t_new
             if stressed:
                 strain = strain_new
@@ -498,7 +502,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                 elif t + 2.0 * dt > target:  # two even steps rather than a long and a sliver
                     dt = 0.5 * (target - t)
                 dt_cur = dt
-        dt_start[0] = dt
+        carry[0] = dt
         rebuilt = list_is_stale(max_na, travel, rc_max, skin)
         if rebuilt:
             new_i, new_j = build_pairs(pos, radius, lx, ly, lz, delta, reach + skin, threads)
@@ -541,6 +545,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                 if toggled[p] != 0:
                     status[p] |= S_FREE
         list_gaps(pos, radius, pair_i, pair_j, lx, ly, lz, delta, h0)
+        strain_solve = strain  # (the sample's: that of the solve)
         if n_cross > 0:
             # the crossings: the new interactions act for the part of the step after them (under
             # imposed stress on the non-affine velocities: the rate's jump acts from the next step)
@@ -553,6 +558,19 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                     pos[i, c] += dd
                     unwrapped[i, c] += dd
                     nonaffine[i, c] += dd
+            if stressed and not final:
+                # and the rate's jump acts on the strain for the mean part of the step after the
+                # crossings (an affine displacement with the Lees–Edwards offset); the segment
+                # clock takes it at the next step, so that a sample strain just landed on stays
+                # (at a segment's end it is left to the next segment's steps: the two samples at
+                # the boundary keep one strain)
+                dg_c = h_last * mean_w * (rate - rate_last)
+                for i in range(n):
+                    pos[i, 0] += dg_c * (pos[i, 1] - y0)
+                    unwrapped[i, 0] += dg_c * (pos[i, 1] - y0) + lab_image(unwrapped[i, 1], pos[i, 1], ly) * ly * dg_c
+                strain += dg_c
+                travel += abs(dg_c)
+                carry[1] += dg_c if rate >= 0.0 else -dg_c
             n_cross = 0
         m2 = 0.0
         for i in range(n):
@@ -562,7 +580,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
         if np.sqrt(m2) > max_na:
             max_na = np.sqrt(m2)
         if on_sample:
-            sample_row(samples[n_samples], step, t, strain, strain_total, rate, stress, stats, volume, phi)
+            sample_row(samples[n_samples], step, t, strain_solve, strain_total, rate, stress, stats, volume, phi)
             n_samples += 1
         if not final and ctl[C_GAP] * t_gap < dt_next:
             dt_next = ctl[C_GAP] * t_gap
@@ -590,7 +608,7 @@ class EventsScheme:
         m = n if stressed else 0
         self.Uh_prev = np.zeros((m, 6))
         self.Uh2_prev = np.zeros((m, 6))
-        self.dt_start = np.zeros(1)
+        self.carry = np.zeros(2)
 
     def _sized(self, P: int) -> None:
         if self.status.shape[0] != P:
@@ -605,7 +623,7 @@ class EventsScheme:
         self._sized(args[9].shape[0])
         res = advance_events(*args, self.status, self.h0, self.mode1, self.xi1, self.fric1, self.U_prev,
                              self.K2_prev, self.t_prev, self.factors, self.factor_age, self.Uh_prev, self.Uh2_prev,
-                             self.dt_start, record.acc, record.sized(args[9].shape[0]), record.seen_part)
+                             self.carry, record.acc, record.sized(args[9].shape[0]), record.seen_part)
         self.status, self.h0, self.mode1, self.xi1, self.fric1, record.seen_pair = res[14:]
         return res[:14]
 
@@ -614,7 +632,7 @@ class EventsScheme:
                "ev_xi1": self.xi1.copy(), "ev_fric1": self.fric1.copy(), "ev_U_prev": self.U_prev.copy(),
                "ev_K2_prev": self.K2_prev.copy(),
                "ev_factors": self.factors.copy(), "ev_factor_age": self.factor_age.copy(),
-               "ev_t_prev": self.t_prev.copy(), "ev_dt_start": self.dt_start.copy()}
+               "ev_t_prev": self.t_prev.copy(), "ev_carry": self.carry.copy()}
         if self.Uh_prev.shape[0]:
             out.update(ev_Uh_prev=self.Uh_prev.copy(), ev_Uh2_prev=self.Uh2_prev.copy())
         return out
@@ -630,8 +648,8 @@ class EventsScheme:
         self.factors[:] = fields["ev_factors"]
         self.factor_age[:] = fields["ev_factor_age"]
         self.t_prev[:] = fields["ev_t_prev"]
-        if "ev_dt_start" in fields:  # (a checkpoint of rate control before stress support: not read there)
-            self.dt_start[:] = fields["ev_dt_start"]
+        if "ev_carry" in fields:  # (absent from checkpoints before imposed stress; unused in rate control)
+            self.carry[:] = fields["ev_carry"]
         if self.Uh_prev.shape[0]:
             self.Uh_prev[:] = fields["ev_Uh_prev"]
             self.Uh2_prev[:] = fields["ev_Uh2_prev"]

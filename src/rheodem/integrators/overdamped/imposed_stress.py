@@ -19,6 +19,11 @@ from rheodem.integrators.overdamped.assembly import coulomb_switch, finish_step,
 from rheodem.integrators.overdamped.control import W_VIOL, count_solve
 from rheodem.integrators.overdamped.solver import active_pairs, block_preconditioner, pcg, pcg_factored
 
+#: heun_events: the unit-rate solve's CG tolerance relative to the run's (at most UH_TOL_MAX);
+#: :func:`split_rate_solve` tightens it when the rate moved far from its guess.
+UH_TOL_FACTOR = 100.0
+UH_TOL_MAX = 1e-2
+
 
 @nb.njit(cache=True, inline="always")
 def pair_shear_stress(stress):
@@ -100,7 +105,10 @@ def split_rate_solve(pos, radius, pair_i, pair_j, geo, act, ft_applied, mode, xi
     rate_guess b_h) (the velocities at a guess of the rate: the solve of rate control, which
     a warm start U_0 + rate_guess U_h from the last stage makes as short as there; a solve of
     U_0 = R^-1 b_f alone would be as long as from scratch, its right-hand side being small);
-    then U_0 = U_g - rate_guess U_h. ``U0``, ``Uh`` hold the warm starts and receive the parts,
+    then U_0 = U_g - rate_guess U_h. U_h enters the velocities only times the rate's change
+    from the guess, so it is solved to ``UH_TOL_FACTOR`` times the CG tolerance, and further
+    when that change makes the residual of U exceed the tolerance (relative to b(rate)).
+    ``U0``, ``Uh`` hold the warm starts and receive the parts,
     ``U`` the velocities U_0 + rate U_h at the rate whose Sigma_xy (symmetrised, Stokes part
     ``rate (1 + 2.5 phi)`` included) is ``sigma``. Returns the rate."""
     n = pos.shape[0]
@@ -113,24 +121,62 @@ def split_rate_solve(pos, radius, pair_i, pair_j, geo, act, ft_applied, mode, xi
             b[i, c] -= b0[i, c]  # b_h
             b0[i, c] += rate_guess * b[i, c]  # b_f + rate_guess b_h
             U1[i, c] = U0[i, c] + rate_guess * Uh[i, c]
-    it, res = pcg_factored(Uh, b, geo, act, stokes_diag, fac, rtol, maxiter, cg_work[0], cg_work[1], cg_work[2],
-                           cg_work[3], threads)
-    count_solve(work, it, res)
+    tol_h = UH_TOL_FACTOR * rtol if UH_TOL_FACTOR * rtol < UH_TOL_MAX else UH_TOL_MAX
+    it, res_h = pcg_factored(Uh, b, geo, act, stokes_diag, fac, tol_h, maxiter, cg_work[0], cg_work[1],
+                             cg_work[2], cg_work[3], threads)
+    count_solve(work, it, res_h)
     it, res = pcg_factored(U1, b0, geo, act, stokes_diag, fac, rtol, maxiter, cg_work[0], cg_work[1], cg_work[2],
                            cg_work[3], threads)
     count_solve(work, it, res)
     for i in range(n):
         for c in range(6):
-            U0[i, c] = U1[i, c] - rate_guess * Uh[i, c]
+            U0[i, c] = U1[i, c] - rate_guess * Uh[i, c]  # (U1 keeps U_g)
+    bh2 = 0.0
+    for i in range(n):
+        for c in range(6):
+            bh2 += b[i, c] * b[i, c]
+    bh_norm = np.sqrt(bh2)
+    rate = rate_guess
+    for attempt in range(2):
+        rate = _rate_of(U0, Uh, U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, volume, phi, sigma, dt,
+                        aux_stress, aux_stats, aux_xi, aux_fric, aux_ft)
+        # the residual of U is that of U_g plus (rate - rate_guess) times that of U_h: within the
+        # CG tolerance of b(rate) when the (looser) U_h solve is, else U_h is solved further
+        d = abs(rate - rate_guess)
+        if attempt == 1 or d == 0.0 or bh_norm == 0.0:
+            break
+        br2 = 0.0
+        for i in range(n):
+            for c in range(6):
+                v = b0[i, c] + (rate - rate_guess) * b[i, c]
+                br2 += v * v
+        need = rtol * np.sqrt(br2) / (d * bh_norm)
+        if res_h <= need:
+            break
+        it, res_h = pcg_factored(Uh, b, geo, act, stokes_diag, fac, need, maxiter, cg_work[0], cg_work[1],
+                                 cg_work[2], cg_work[3], threads)
+        count_solve(work, it, res_h)
+        for i in range(n):
+            for c in range(6):
+                U0[i, c] = U1[i, c] - rate_guess * Uh[i, c]
+    return rate
+
+
+@nb.njit(cache=True)
+def _rate_of(U0, Uh, U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, volume, phi, sigma, dt, aux_stress,
+             aux_stats, aux_xi, aux_fric, aux_ft):
+    """The rate at which U_0 + rate U_h has Sigma_xy = sigma (the particle stress is affine in
+    (U, rate): its values at (U_0, 0) and (U_0 + U_h, 1)); ``U`` receives those velocities."""
+    n = U0.shape[0]
     aux_stress[:, :, :] = 0.0
     finish_step(U0, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, 0.0, dt, True, aux_stress,
                 aux_stats, aux_xi, aux_fric, aux_ft)
     s0 = pair_shear_stress(aux_stress) / volume
     for i in range(n):
         for c in range(6):
-            U1[i, c] = U0[i, c] + Uh[i, c]
+            U[i, c] = U0[i, c] + Uh[i, c]
     aux_stress[:, :, :] = 0.0
-    finish_step(U1, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, 1.0, dt, True, aux_stress,
+    finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, 1.0, dt, True, aux_stress,
                 aux_stats, aux_xi, aux_fric, aux_ft)
     s1 = pair_shear_stress(aux_stress) / volume
     rate = (sigma - s0) / (s1 - s0 + (1.0 + 2.5 * phi))
