@@ -42,6 +42,25 @@ mean slip of the two stages and capped at the bound. The next step is
 closing time of the nearest approaching gap and the sample spacing, clipped so that
 samples, frames and the end land exactly on their times. The block-Jacobi factors are
 reused for :data:`REFACTOR_EVERY` steps.
+
+Imposed shear stress (flow code ``STRESS``; LF_DEM's decomposition, :mod:`.heun`'s docstring
+has the algebra): each stage solves U = U_0 + rate U_h with the stage's pairs and modes
+(:func:`..imposed_stress.split_rate_solve`: the velocities at a guessed rate, the last one,
+and the unit-rate part U_h, whose solve is looser as it enters only times the rate's change
+from the guess) and takes the rate at which that stage's Sigma_xy is the target. The rate is
+state: the predictor's Lees–Edwards strain is ``gamma + h rate1``, the step's
+``gamma + h (rate1 + rate2) / 2`` (second order) and the offset follows it. The error estimate
+adds the strain's, ``h/2 |rate2 - rate1|`` times the separation ``2 a_max`` of two touching
+particles. Crossings: the correction acts on the non-affine velocities, and the rate's jump
+on the strain with the mean weight of the crossings (an affine displacement, the offset with
+it; the segment clock takes it at the next step). Segments (:mod:`rheodem.protocol.schedule`)
+as in :mod:`.heun`: samples, frames and the end on the segment's clock from its start; on a
+strain clock (a strain-limited stress segment) a step whose bound reaches the next sample
+strain at the start's rate is taken as ``h = (strain to go) / |rate1|`` for the stages and
+moved by ``h' = 2 (strain to go) / |rate1 + rate2|``, so that it lands exactly; the stages'
+springs were implicit over h (and the start's over the step the last rate gave), within a
+relative O(h) of h', which keeps the step second order (the difference enters once per sample
+strain, not per step; ``max_landing_step_mismatch`` reports the largest).
 """
 
 from __future__ import annotations

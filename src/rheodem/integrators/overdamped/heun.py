@@ -25,7 +25,8 @@ segment's clock from its start ``c0`` (``seg``), time or -- for a strain-limited
 imposed stress -- the accumulated strain; the end of a segment gets a sample-only solve as the
 end of the run does, the next segment starts with an ``initial`` solve.
 
-Imposed shear stress (flow code ``STRESS``, Euler steps; LF_DEM's method): at fixed
+Imposed shear stress (flow code ``STRESS``, Euler steps here; ``heun_events`` does the same
+at both of its stages, :mod:`.events`; LF_DEM's method): at fixed
 configuration and step the right-hand side is affine in the rate, b(rate) = rate b_h + b_f
 (b_f = right_hand_side at rate 0: springs, friction, repulsion, attraction; b_h = the
 undisturbed-flow drag and the Lees–Edwards image terms of unit rate), and so are the
@@ -142,7 +143,7 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
     stressed = fp[F_CODE] == STRESS
     sigma = fp[F_AMP]
     if stressed:
-        heun = False  # stress control moves with Euler steps (the configuration refuses heun)
+        heun = False  # stress control moves with Euler steps here (the configuration refuses heun)
         b0 = np.zeros((n, 6))
         U1 = np.empty((n, 6))
         aux_stress = np.zeros((6, 3, 3))
