@@ -2,7 +2,7 @@
 
 One case (``--n``, ``--phi``, frictional ``--mu``, repulsion ``--force``, imposed ``--sigma``
 in viscous units) is run four times from the same random packing, each in its own process (so
-its peak memory is its own), one after the other in this call:
+its peak memory is its own), in this call (1 and 2 side by side, then 3 and 4):
 
 1. imposed stress, ``scheme = "euler"`` (the scheme stress runs had before);
 2. imposed stress, ``scheme = "heun_events"``;
@@ -12,11 +12,12 @@ its peak memory is its own), one after the other in this call:
 Per run: eta_r and its block-average error over the steady window (strain after
 ``--discard``), the mean rate (stress runs) and its error, Sigma_xy, the stress budget (contact,
 hydrodynamic, repulsion shares of Sigma_xy), the contact number Z, steps per unit strain, CG
-iterations per solve, wall seconds per unit strain, peak RSS; and the ratios of wall time per
-unit strain: stress heun_events / rate heun_events (target <= 1.5) and stress heun_events /
+iterations per solve, CPU and wall seconds per unit strain, peak RSS; and the ratios of the
+cost (CPU seconds of the run's process, one thread: the machine is shared, so wall times
+depend on the load) per unit strain: stress heun_events / rate heun_events (target <= 1.5) and stress heun_events /
 stress Euler. Prints a table and writes ``benchmarks/results/stress_scheme.json``.
 
-    NUMBA_NUM_THREADS=1 python benchmarks/bench_stress_scheme.py            # N = 500, strain 5
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_stress_scheme.py            # N = 250, strain 3
     NUMBA_NUM_THREADS=1 python benchmarks/bench_stress_scheme.py --n 100 --strain 2 --quick
 """
 
@@ -55,9 +56,13 @@ def _child(spec: dict) -> dict:
 
     out = Path(spec["out"])
     cfg = resolve_config(spec["raw"])
+    sim = Simulation(cfg, out, quiet=True)
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.perf_counter()
-    Simulation(cfg, out, quiet=True).run()
+    sim.run()
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     a = analyze_run(out, discard_strain=spec["discard"], max_frames=20).to_dict()
     meta = json.loads((out / "run.json").read_text())["integrator"]
     strain = spec["raw"]["flow"]["strain"]
@@ -69,21 +74,35 @@ def _child(spec: dict) -> dict:
             "solves_per_step": meta["solves_per_step"], "cg_iterations_per_solve": meta["cg_iterations_per_solve"],
             "rejected_steps": meta.get("rejected_steps", 0), "coulomb_resolves": meta["coulomb_resolves"],
             "max_landing_step_mismatch": meta.get("max_landing_step_mismatch"),
-            "wall_s": wall, "s_per_strain": wall / strain,
+            "wall_s": wall, "wall_s_per_strain": wall / strain, "cpu_s": cpu, "s_per_strain": cpu / strain,
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 
 
-def _run(args, name: str, scheme: str, rate: float | None) -> dict:
+def _start(args, name: str, scheme: str, rate: float | None):
     spec = {"raw": _raw(args, scheme, rate), "out": str(Path(args.out) / name), "discard": args.discard}
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    res = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)], env=env, capture_output=True,
-                         text=True, check=True)
-    row = json.loads(res.stdout.strip().splitlines()[-1])
+    proc = subprocess.Popen([sys.executable, __file__, "--child", json.dumps(spec)], env=env,
+                            stdout=subprocess.PIPE, text=True)
+    return proc, (name, scheme, rate)
+
+
+def _finish(args, job) -> dict:
+    proc, (name, scheme, rate) = job
+    out, _ = proc.communicate()
+    if proc.returncode != 0:
+        raise RuntimeError(f"{name} failed")
+    row = json.loads(out.strip().splitlines()[-1])
     row.update(case=name, scheme=scheme, control="rate" if rate is not None else "stress",
                imposed_rate=rate, imposed_stress=None if rate is not None else args.sigma)
-    print(f"  {name}: {row['s_per_strain']:.1f} s/strain, eta_r {row['eta_r']:.3f} ± {row['eta_r_err']:.3f}",
-          flush=True)
+    print(f"  {name}: {row['s_per_strain']:.1f} CPU s/strain ({row['wall_s_per_strain']:.1f} wall), "
+          f"eta_r {row['eta_r']:.3f} ± {row['eta_r_err']:.3f}", flush=True)
     return row
+
+
+def _pair(args, a, b) -> list[dict]:
+    """Two runs side by side (two processes: the machine's two cores)."""
+    ja, jb = _start(args, *a), _start(args, *b)
+    return [_finish(args, ja), _finish(args, jb)]
 
 
 def _budget_text(b: dict) -> str:
@@ -93,12 +112,12 @@ def _budget_text(b: dict) -> str:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--n", type=int, default=500)
+    p.add_argument("--n", type=int, default=250)
     p.add_argument("--phi", type=float, default=0.40)
     p.add_argument("--mu", type=float, default=0.5)
     p.add_argument("--force", type=float, default=0.001, help="repulsion F_r")
     p.add_argument("--sigma", type=float, default=0.05, help="imposed Sigma_xy [mu_f / time]")
-    p.add_argument("--strain", type=float, default=5.0)
+    p.add_argument("--strain", type=float, default=3.0)
     p.add_argument("--discard", type=float, default=1.0)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", default="/tmp/bench_stress_scheme")
@@ -110,15 +129,17 @@ def main() -> None:
         return
     print(f"N = {args.n}, phi = {args.phi}, mu_c = {args.mu}, F_r = {args.force}, sigma = {args.sigma}, "
           f"strain {args.strain} (discard {args.discard})", flush=True)
-    rows = [_run(args, "stress_euler", "euler", None), _run(args, "stress_heun_events", "heun_events", None)]
+    rows = _pair(args, ("stress_euler", "euler", None), ("stress_heun_events", "heun_events", None))
     rate = rows[1]["rate"]
-    rows += [_run(args, "rate_heun_events", "heun_events", rate), _run(args, "rate_euler", "euler", rate)]
+    rows += _pair(args, ("rate_heun_events", "heun_events", rate), ("rate_euler", "euler", rate))
     by = {r["case"]: r for r in rows}
     se, sh, rh, re_ = by["stress_euler"], by["stress_heun_events"], by["rate_heun_events"], by["rate_euler"]
     ratios = {"stress_heun_events_over_rate_heun_events": sh["s_per_strain"] / rh["s_per_strain"],
               "stress_heun_events_over_stress_euler": sh["s_per_strain"] / se["s_per_strain"],
               "stress_euler_over_rate_euler": se["s_per_strain"] / re_["s_per_strain"],
-              "stress_euler_over_rate_heun_events": se["s_per_strain"] / rh["s_per_strain"]}
+              "stress_euler_over_rate_heun_events": se["s_per_strain"] / rh["s_per_strain"],
+              "wall_stress_heun_events_over_rate_heun_events": sh["wall_s_per_strain"] / rh["wall_s_per_strain"],
+              "wall_stress_heun_events_over_stress_euler": sh["wall_s_per_strain"] / se["wall_s_per_strain"]}
     d_eta = sh["eta_r"] - se["eta_r"]
     e_eta = math.hypot(sh["eta_r_err"], se["eta_r_err"])
     d_rate = sh["rate"] - se["rate"]
@@ -128,13 +149,14 @@ def main() -> None:
                  "eta_r_stress_minus_rate_heun_events": sh["eta_r"] - rh["eta_r"],
                  "combined_err_vs_rate": math.hypot(sh["eta_r_err"], rh["eta_r_err"])}
     print(f"\n| case | eta_r | rate | Sigma_xy | budget | Z | steps/strain | solves/step | CG it/solve | "
-          f"s/strain | peak RSS MB |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          f"CPU s/strain | wall s/strain | peak RSS MB |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         rate_txt = f"{r['rate']:.5f} ± {r['rate_err']:.5f}" if r["control"] == "stress" else f"{r['rate']:.5f} (imposed)"
         print(f"| {r['case']} | {r['eta_r']:.3f} ± {r['eta_r_err']:.3f} | {rate_txt} | {r['shear_stress']:.4f} | "
               f"{_budget_text(r['budget'])} | {r['contact_number']:.2f} | {r['steps_per_strain']:.0f} | "
               f"{r['solves_per_step']:.2f} | {r['cg_iterations_per_solve']:.2f} | {r['s_per_strain']:.1f} | "
+              f"{r['wall_s_per_strain']:.1f} | "
               f"{r['peak_rss_mb']:.0f} |")
     print(f"\nN = {args.n}, phi = {args.phi}, strain {args.strain}")
     for k, v in ratios.items():
@@ -144,7 +166,9 @@ def main() -> None:
     if not args.quick:
         res = {"benchmark": "stress_scheme", "settings": {k: v for k, v in vars(args).items() if k != "child"},
                "rows": rows, "ratios": ratios, "agreement": agreement,
-               "note": "wall times of one call, the four runs one after the other on a shared machine"}
+               "note": "one call; the two stress runs side by side, then the two rate runs; costs are the "
+                       "runs' CPU seconds (user + sys, one thread), the ratios of those (wall times too, "
+                       "noisy on a shared machine)"}
         path = ROOT / "benchmarks" / "results" / "stress_scheme.json"
         path.write_text(json.dumps(res, indent=1, default=float) + "\n")
         print(f"wrote {path}")
