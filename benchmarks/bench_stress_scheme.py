@@ -106,8 +106,30 @@ def _pair(args, a, b) -> list[dict]:
 
 
 def _budget_text(b: dict) -> str:
-    keys = [k for k in ("contact", "hydro", "repulsion") if isinstance(b.get(k), (int, float))]
-    return ", ".join(f"{k} {b[k]:.2f}" for k in keys) if keys else "-"
+    """The shares of Sigma_xy: Stokes, lubrication, contact (normal + tangential), repulsion."""
+    if not b:
+        return "-"
+    c = b.get("contact_normal", 0.0) + b.get("contact_tangential", 0.0)
+    return (f"S {b.get('stokes', 0.0):.2f} L {b.get('lubrication', 0.0):.2f} C {c:.2f} "
+            f"R {b.get('repulsion', 0.0):.3f}")
+
+
+def _table(args, rows: list[dict], ratios: dict, agreement: dict) -> None:
+    print("\n| case | eta_r | rate | Sigma_xy | budget | Z | steps/strain | solves/step | CG it/solve | "
+          "CPU s/strain | wall s/strain | peak RSS MB |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        rate_txt = f"{r['rate']:.5f} ± {r['rate_err']:.5f}" if r["control"] == "stress" else f"{r['rate']:.5f} (imposed)"
+        print(f"| {r['case']} | {r['eta_r']:.3f} ± {r['eta_r_err']:.3f} | {rate_txt} | {r['shear_stress']:.4f} | "
+              f"{_budget_text(r['budget'])} | {r['contact_number']:.2f} | {r['steps_per_strain']:.0f} | "
+              f"{r['solves_per_step']:.2f} | {r['cg_iterations_per_solve']:.2f} | {r['s_per_strain']:.1f} | "
+              f"{r['wall_s_per_strain']:.1f} | {r['peak_rss_mb']:.0f} |")
+    print(f"\nN = {args.n}, phi = {args.phi}, strain {args.strain}")
+    for k, v in ratios.items():
+        print(f"{k}: {v:.2f}")
+    print(f"eta_r (stress) heun_events - euler: {agreement['eta_r_heun_events_minus_euler']:+.3f} (combined error "
+          f"{agreement['combined_err']:.3f}); rate: {agreement['rate_heun_events_minus_euler']:+.5f} (combined "
+          f"error {agreement['rate_combined_err']:.5f})")
 
 
 def main() -> None:
@@ -122,10 +144,15 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", default="/tmp/bench_stress_scheme")
     p.add_argument("--quick", action="store_true", help="do not write the results file")
+    p.add_argument("--table", action="store_true", help="print the table of the saved results file only")
     p.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.child is not None:
         print(json.dumps(_child(json.loads(args.child))))
+        return
+    if args.table:
+        d = json.loads((ROOT / "benchmarks" / "results" / "stress_scheme.json").read_text())
+        _table(argparse.Namespace(**d["settings"]), d["rows"], d["ratios"], d["agreement"])
         return
     print(f"N = {args.n}, phi = {args.phi}, mu_c = {args.mu}, F_r = {args.force}, sigma = {args.sigma}, "
           f"strain {args.strain} (discard {args.discard})", flush=True)
@@ -148,21 +175,7 @@ def main() -> None:
                  "rate_heun_events_minus_euler": d_rate, "rate_combined_err": e_rate,
                  "eta_r_stress_minus_rate_heun_events": sh["eta_r"] - rh["eta_r"],
                  "combined_err_vs_rate": math.hypot(sh["eta_r_err"], rh["eta_r_err"])}
-    print(f"\n| case | eta_r | rate | Sigma_xy | budget | Z | steps/strain | solves/step | CG it/solve | "
-          f"CPU s/strain | wall s/strain | peak RSS MB |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        rate_txt = f"{r['rate']:.5f} ± {r['rate_err']:.5f}" if r["control"] == "stress" else f"{r['rate']:.5f} (imposed)"
-        print(f"| {r['case']} | {r['eta_r']:.3f} ± {r['eta_r_err']:.3f} | {rate_txt} | {r['shear_stress']:.4f} | "
-              f"{_budget_text(r['budget'])} | {r['contact_number']:.2f} | {r['steps_per_strain']:.0f} | "
-              f"{r['solves_per_step']:.2f} | {r['cg_iterations_per_solve']:.2f} | {r['s_per_strain']:.1f} | "
-              f"{r['wall_s_per_strain']:.1f} | "
-              f"{r['peak_rss_mb']:.0f} |")
-    print(f"\nN = {args.n}, phi = {args.phi}, strain {args.strain}")
-    for k, v in ratios.items():
-        print(f"{k}: {v:.2f}")
-    print(f"eta_r (stress) heun_events - euler: {d_eta:+.3f} (combined error {e_eta:.3f}); "
-          f"rate: {d_rate:+.5f} (combined error {e_rate:.5f})")
+    _table(args, rows, ratios, agreement)
     if not args.quick:
         res = {"benchmark": "stress_scheme", "settings": {k: v for k, v in vars(args).items() if k != "child"},
                "rows": rows, "ratios": ratios, "agreement": agreement,
