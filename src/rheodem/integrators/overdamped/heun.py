@@ -145,14 +145,12 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
     if stressed:
         heun = False  # stress control moves with Euler steps here (the configuration refuses heun)
         b0 = np.zeros((n, 6))
-        U1 = np.empty((n, 6))
         aux_stress = np.zeros((6, 3, 3))
         aux_stats = np.zeros(N_STATS)
         aux_xi, aux_fric, aux_ft = np.zeros((P, 3)), np.zeros(P, np.int8), np.zeros((P, 3))
         shift = np.zeros(n)
     else:
         b0 = np.zeros((0, 6))
-        U1 = np.zeros((0, 6))
         aux_stress = np.zeros((6, 3, 3))
         aux_stats = np.zeros(N_STATS)
         aux_xi, aux_fric, aux_ft = np.zeros((0, 3)), np.zeros(0, np.int8), np.zeros((0, 3))
@@ -276,7 +274,7 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
         if stressed:
             rate, vslide, t_gap = stress_controlled_solve(
                 pos, radius, species, coef, prm, stokes_diag, pair_i, pair_j, xi, fric, lx, ly, lz, delta, dt, y0,
-                phi, sigma, geo, mode, ft_applied, ft_trial, xi_new, fric_new, b, b0, inv_blocks, U, U0, Uh, U1,
+                phi, sigma, geo, mode, ft_applied, ft_trial, xi_new, fric_new, b, b0, inv_blocks, U, U0, Uh,
                 stress, stats, aux_stress, aux_stats, aux_xi, aux_fric, aux_ft, on_sample, rtol, maxiter, work, threads)
             if strain_clock and not final and abs(rate) * dt_bound >= (target - clock) * (1.0 - land_tol):
                 # the next sample strain is within the step control's bound at the solved rate
@@ -295,7 +293,7 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
                     rate, vslide, t_gap = stress_controlled_solve(
                         pos, radius, species, coef, prm, stokes_diag, pair_i, pair_j, xi, fric, lx, ly, lz, delta,
                         dt, y0, phi, sigma, geo, mode, ft_applied, ft_trial, xi_new, fric_new, b, b0, inv_blocks,
-                        U, U0, Uh, U1, stress, stats, aux_stress, aux_stats, aux_xi, aux_fric, aux_ft, on_sample,
+                        U, U0, Uh, stress, stats, aux_stress, aux_stats, aux_xi, aux_fric, aux_ft, on_sample,
                         rtol, maxiter, work, threads)
                     work[W_LAND_SOLVES] += 1
                     if rate == 0.0:

@@ -37,7 +37,7 @@ def pair_shear_stress(stress):
 @nb.njit(cache=True)
 def stress_controlled_solve(pos, radius, species, coef, prm, stokes_diag, pair_i, pair_j, xi, fric, lx, ly, lz,
                             delta, dt, y0, phi, sigma, geo, mode, ft_applied, ft_trial, xi_new, fric_new, b, b0,
-                            inv_blocks, U, U0, Uh, U1, stress, stats, aux_stress, aux_stats, aux_xi, aux_fric,
+                            inv_blocks, U, U0, Uh, stress, stats, aux_stress, aux_stats, aux_xi, aux_fric,
                             aux_ft, want_stress, rtol, maxiter, work, threads=1):
     """Velocities and rate at fixed configuration for the imposed shear stress ``sigma``
     (symmetrised Sigma_xy, code units), springs implicit over ``dt`` (module docstring).
@@ -68,23 +68,8 @@ def stress_controlled_solve(pos, radius, species, coef, prm, stokes_diag, pair_i
         count_solve(work, it, res)
         it, res = pcg(U0, b0, geo, act, stokes_diag, inv_blocks, rtol, maxiter, threads)
         count_solve(work, it, res)
-        # the particle stress is affine in (U, rate): its values at (U_0, 0) and (U_0 + U_h, 1)
-        aux_stress[:, :, :] = 0.0
-        finish_step(U0, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, 0.0, dt, True, aux_stress,
-                    aux_stats, aux_xi, aux_fric, aux_ft)
-        s0 = pair_shear_stress(aux_stress) / volume
-        for i in range(n):
-            for c in range(6):
-                U1[i, c] = U0[i, c] + Uh[i, c]
-        aux_stress[:, :, :] = 0.0
-        finish_step(U1, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, 1.0, dt, True, aux_stress,
-                    aux_stats, aux_xi, aux_fric, aux_ft)
-        s1 = pair_shear_stress(aux_stress) / volume
-        slope = s1 - s0 + (1.0 + 2.5 * phi)  # d Sigma_xy / d rate, the Stokes part included
-        rate = (sigma - s0) / slope
-        for i in range(n):
-            for c in range(6):
-                U[i, c] = U0[i, c] + rate * Uh[i, c]
+        rate = _rate_of(U0, Uh, U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, volume, phi, sigma, dt,
+                        aux_stress, aux_stats, aux_xi, aux_fric, aux_ft)
         stress[:, :, :] = 0.0
         viol, vslide, t_gap = finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate, dt,
                                           want_stress, stress, stats, xi_new, fric_new, ft_trial)
