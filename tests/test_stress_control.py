@@ -104,7 +104,7 @@ def test_stress_controlled_solve_hits_the_target_and_balances_forces(tmp_path):
     vol, phi = box.volume, s.phi
     geo, mode, ft_applied, ft_trial, xi_new, fric_new = pair_scratch(P)
     aux = (np.zeros((6, 3, 3)), np.zeros(N_STATS), np.zeros((P, 3)), np.zeros(P, np.int8), np.zeros((P, 3)))
-    U, U0, U1 = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+    U, U0 = np.zeros((n, 6)), np.zeros((n, 6))
     Uh = np.zeros((n, 6))
     Uh[:, 0] = st.position[:, 1] - s.y0
     Uh[:, 5] = -0.5
@@ -116,7 +116,7 @@ def test_stress_controlled_solve_hits_the_target_and_balances_forces(tmp_path):
     rate, _, _ = stress_controlled_solve(st.position, s.radius, s.species, s.coef, s.prm, s.stokes_diag, st.pair_i,
                                          st.pair_j, xi, fric, box.lx, box.ly, box.lz, delta, dt, s.y0, phi, sigma,
                                          geo, mode, ft_applied, ft_trial, xi_new, fric_new, b, b0, inv, U, U0, Uh,
-                                         U1, stress, stats, *aux, True, 1e-12, 100000, work)
+                                         stress, stats, *aux, True, 1e-12, 100000, work)
     assert rate > 0.01 * 1.5
     sxy = _shear(stress) / vol + rate * (1.0 + 2.5 * phi)
     assert sxy == pytest.approx(sigma, rel=1e-10)
