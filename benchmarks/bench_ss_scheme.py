@@ -1,0 +1,512 @@
+"""Steady shear: the position update schemes against a tight reference, side by side.
+
+Two parts (``--part``, default ``schemes``):
+
+- ``schemes``: frictional (mu_c = 0.5) bidisperse suspensions from the paper's seed files (N = 500,
+  radius ratio 1.4, phi = 0.40 and 0.50), steady shear at gamma_dot = 0.01, k_n = 10^4 (the
+  defaults), with ``rep``: repulsion Sr_repl = 1e-2 and no critical load, or ``clm``: the
+  critical-load model F_CL = ``--critical-load`` (0.1 by default: friction-scaled rate
+  6 pi mu a^2 gamma_dot / F_CL = 1.9, inside the shear-thickening range) and no repulsion.
+  Each case runs every variant of ``--variants``:
+
+  - ``euler``: ``scheme = "euler"`` at its defaults (max_displacement 1e-3, the steady-shear
+    default before this benchmark);
+  - ``heun_events``: at its defaults (error_tolerance 1e-4, gap_tolerance 1e-2, max_strain_step
+    2.5e-3, cg_tolerance 1e-4);
+  - ``tight`` / ``tighter``: ``heun_events`` with every step bound halved / quartered
+    (max_strain_step 1.25e-3 / 6.25e-4, gap_tolerance 5e-3 / 2.5e-3, and error_tolerance 2.5e-5 /
+    6.25e-6, a quarter / a sixteenth as the local error estimate is of order h^2) and the solves
+    tighter (cg_tolerance 1e-5 / 1e-6). ``tighter`` is the reference: a second-order scheme with the
+    cutoff crossings corrected converges much faster with its tolerance than Euler with its
+    step (an Euler run 10x tighter than the default costs 10x the default Euler run), and
+    ``tight`` vs ``tighter`` shows the reference is converged (same eta_r, budget and Z within
+    the errors, and a smaller early-strain deviation than the defaults');
+  - ``euler_fine`` (not in the default list): Euler with max_displacement 2.5e-4, an
+    independent, first-order check of the reference.
+
+  Per run: N, phi, case, variant, strain, eta_r = Sigma_xy / (mu gamma_dot) with its block-average
+  error (Flyvbjerg-Petersen, :func:`rheodem.analysis.statistics.block_average`) over the samples
+  at strain >= ``--discard``, the stress budget by origin (the stress.csv columns sxy_stokes,
+  sxy_lubrication, sxy_contact_normal + sxy_contact_tangential, sxy_repulsion, each / gamma_dot,
+  with block errors), the contact number Z = 2 n_contacts / N and the frictional one
+  2 n_frictional / N, the early-strain deviation from the reference (RMS of eta_r(strain) -
+  eta_r,ref(strain) over strain (0, ``--early``], where the runs start from the same state and are
+  still close: a deterministic measure of the step error before the dynamics decorrelate), steps,
+  steps per unit strain, solves per step, CG iterations per solve, rejected steps, wall time of
+  the strain (compilation and start-up excluded: from the first progress report after the t = 0
+  solve to the end), ms per step, s per unit strain, peak RSS. Each run is its own process;
+  variants alternate within a case, so they see the same machine load.
+
+- ``lfdem``: LF_DEM's own case side by side (``--lfdem PATH`` to a binary built from its public
+  repository; never part of rheodem, and this part only is needing it): the paper's bidisperse file
+  (phi = 0.40, N = 500; read by both codes in LF_DEM's axes, flow x, gradient z), LF_DEM's defaults
+  (k_n = 2000 F_R/a, k_t = 0.5 k_n, lubrication to a reduced gap of 0.5 regularised at 1e-3,
+  disp_max 1e-3) with repulsion (F_R, Debye length 0.05 a), mu_c = 0.5, rate control ``-r
+  {rate}r``; the parameter mapping of ``benchmarks/validate_stress.py`` (its docstring):
+  ``sd_coeff = 1``, ``contact_relaxation_time = 0``, rheodem F_r = F_R / 2, code units mu = a =
+  F_R = 1 so gamma_dot = rate / (6 pi), and eta_r(rheodem) = eta_r(LF_DEM) + 2.5 phi (LF_DEM's
+  stress has no Einstein term). LF_DEM runs with ``integration_method`` 0 (Euler, one solve per
+  step) and 1 (its default predictor-corrector); rheodem with the steady-shear default and with
+  ``euler``. Wall time per unit strain is that of a strain-``--lfdem-strain`` run minus a
+  strain-0.2 run (start-up, reading and compilation cancel), over ``--lfdem-strain`` - 0.2; one
+  thread (NUMBA_NUM_THREADS=1, OMP_NUM_THREADS=1); eta_r over strain >= ``--lfdem-discard``.
+  The ratio reported is LF_DEM's faster method over rheodem's run.
+
+Prints a table per part and writes ``benchmarks/results/ss_scheme.json`` (each part its own key).
+
+    python benchmarks/bench_ss_scheme.py                                   # 4 cases x 4 variants, strain 4 (~40 min)
+    python benchmarks/bench_ss_scheme.py --strain 20 --discard 2           # longer: smaller errors
+    python benchmarks/bench_ss_scheme.py --cases 0.40-rep --variants euler heun_events --n 2000
+    python benchmarks/bench_ss_scheme.py --part lfdem --lfdem /tmp/lfdem/LF_DEM/LF_DEM
+
+With ``--n`` other than 500, each case is a random packing at the same phi and radius ratio
+(seed 1) instead of the paper's file (the paper has no larger configuration).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+HERE = Path(__file__).resolve().parent
+SHARED = HERE.parent.parent / "shared" / "configurations"
+RATE = 0.01
+CASES = {f"{phi}-{kind}": (phi, kind) for phi in ("0.40", "0.50") for kind in ("rep", "clm")}
+VARIANTS = {
+    "euler": {"scheme": "euler"},
+    "heun_events": {"scheme": "heun_events"},
+    "tight": {"scheme": "heun_events", "error_tolerance": 2.5e-5, "gap_tolerance": 5e-3, "max_strain_step": 1.25e-3,
+              "cg_tolerance": 1e-5},
+    "tighter": {"scheme": "heun_events", "error_tolerance": 6.25e-6, "gap_tolerance": 2.5e-3,
+                "max_strain_step": 6.25e-4, "cg_tolerance": 1e-6},
+    "euler_fine": {"scheme": "euler", "max_displacement": 2.5e-4},
+}
+REFERENCE = "tighter"
+#: stress.csv columns of the budget, by origin (each / gamma_dot: its share of eta_r)
+BUDGET = {"hydrodynamic": ("sxy_stokes", "sxy_lubrication"), "stokes": ("sxy_stokes",),
+          "lubrication": ("sxy_lubrication",), "contact": ("sxy_contact_normal", "sxy_contact_tangential"),
+          "contact_normal": ("sxy_contact_normal",), "contact_tangential": ("sxy_contact_tangential",),
+          "repulsion": ("sxy_repulsion",)}
+
+
+def case_config(case: str, variant: str, strain: float, n: int, critical_load: float,
+                samples: int = 100) -> dict:
+    """The run configuration of one case and variant (n = 500: the paper's seed file)."""
+    phi, kind = CASES[case]
+    seed = SHARED / f"D3N500VF{float(phi):g}Bidi1.4_0.5Cubic_1_.dat"
+    system = ({"configuration": str(seed), "configuration_axes": "hlgd"} if n == 500 and seed.is_file()
+              else {"n_particles": n, "volume_fraction": float(phi), "size_ratio": 1.4, "seed": 1})
+    raw = {
+        "system": system,
+        "flow": {"type": "steady", "shear_rate": RATE, "strain": strain},
+        "contact": {"friction": 0.5, "critical_load": critical_load if kind == "clm" else 0.0},
+        "integrator": {"type": "overdamped", **VARIANTS[variant]},
+        "output": {"stress_samples_per_unit_strain": samples, "frames_per_unit_strain": 0,
+                   "checkpoint_interval": 1e9},
+    }
+    if kind == "rep":
+        raw["repulsion"] = {"sr": 1e-2}
+    return raw
+
+
+def _timed_run(raw: dict, out: Path) -> dict:
+    """Run ``raw`` into ``out`` (fresh) in this process; wall time from the first progress report."""
+    from rheodem.simulation import Simulation
+
+    if out.exists():
+        shutil.rmtree(out)
+    sim = Simulation(raw, out, quiet=True)
+    marks: list[tuple[float, float]] = []
+    t0 = time.perf_counter()
+    sim.run(progress=lambda r: marks.append((r.value, time.perf_counter())))
+    t1 = time.perf_counter()
+    # the first report comes after the t = 0 solve (compilation, reading, list build before it)
+    v0, w0 = marks[0] if marks else (0.0, t0)
+    work = sim.integrator.work()
+    meta = json.loads((out / "run.json").read_text())
+    return {"sim": sim, "work": work, "wall_process_s": t1 - t0, "wall_s": t1 - w0, "strain_timed": meta_strain(out) - v0,
+            "scheme": meta["integrator"]["scheme"], "integrator_meta": meta["integrator"]}
+
+
+def meta_strain(out: Path) -> float:
+    import numpy as np
+
+    s = np.genfromtxt(out / "stress.csv", delimiter=",", names=True)
+    return float(s["strain_total"][-1])
+
+
+def _block(x) -> tuple[float, float]:
+    from rheodem.analysis.statistics import block_average
+
+    b = block_average(x)
+    return float(b.mean), float(b.err)
+
+
+def run_one(case: str, variant: str, args) -> dict:
+    """One run in this process; the analysis of its stress log."""
+    import numpy as np
+
+    out = Path(args.workdir) / f"{case}-{variant}-{args.n}"
+    r = _timed_run(case_config(case, variant, args.strain, args.n, args.critical_load), out)
+    s = np.genfromtxt(out / "stress.csv", delimiter=",", names=True)
+    keep = s["strain_total"] >= args.discard
+    rate = s["rate"][keep]
+    eta, eta_err = _block(s["sxy"][keep] / rate)
+    budget = {}
+    for name, cols in BUDGET.items():
+        m, e = _block(sum(s[c][keep] for c in cols) / rate)
+        budget[name] = {"value": m, "err": e}
+    n = r["sim"].system.n
+    z, z_err = _block(2.0 * s["n_contacts"][keep] / n)
+    zf, zf_err = _block(2.0 * s["n_frictional"][keep] / n)
+    w = r["work"]
+    strain = r["strain_timed"]
+    early = s["strain_total"] <= args.early
+    return {
+        "case": case, "variant": variant, "scheme": r["scheme"], "settings": VARIANTS[variant],
+        "n_particles": n, "volume_fraction": r["sim"].system.phi, "shear_rate": RATE,
+        "critical_load": args.critical_load if CASES[case][1] == "clm" else 0.0,
+        "strain": float(s["strain_total"][-1]), "discard_strain": args.discard, "samples": int(keep.sum()),
+        "eta_r": eta, "eta_r_err": eta_err, "budget": budget, "z": z, "z_err": z_err,
+        "z_frictional": zf, "z_frictional_err": zf_err,
+        "early_strain": [float(x) for x in s["strain_total"][early]],
+        "early_eta": [float(x) for x in (s["sxy"][early] / s["rate"][early])],
+        "steps": w["steps"], "steps_per_unit_strain": w["steps"] / float(s["strain_total"][-1]),
+        "solves_per_step": w["solves"] / max(w["steps"], 1.0),
+        "cg_iterations_per_solve": w["cg_iterations"] / max(w["solves"], 1.0),
+        "rejected_steps": w["rejected_steps"], "cutoff_crossings": w["cutoff_crossings"],
+        "wall_s": r["wall_s"], "wall_process_s": r["wall_process_s"], "strain_timed": strain,
+        "s_per_unit_strain": r["wall_s"] / strain, "ms_per_step": 1e3 * r["wall_s"] / max(w["steps"], 1.0),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "load_average_at_end": os.getloadavg()[0],
+    }
+
+
+def _early_deviation(run: dict, ref: dict) -> float | None:
+    """RMS of eta_r(strain) - eta_r,ref(strain) over the common early samples (same strains)."""
+    import numpy as np
+
+    a = dict(zip(np.round(run["early_strain"], 9), run["early_eta"]))
+    b = dict(zip(np.round(ref["early_strain"], 9), ref["early_eta"]))
+    common = sorted(set(a) & set(b) - {0.0})
+    if not common:
+        return None
+    return float(np.sqrt(np.mean([(a[k] - b[k]) ** 2 for k in common])))
+
+
+def _reference_of(by: dict, case: str) -> dict | None:
+    """The case's reference run: the tightest variant it has (``tighter``, else ``tight``)."""
+    for name in (REFERENCE, "tight"):
+        if (case, name) in by:
+            return by[(case, name)]
+    return None
+
+
+def schemes(args) -> dict:
+    results = []
+    for path in args.merge:  # rows of earlier calls (other cases or strains), replaced by this call's
+        doc = json.loads(Path(path).read_text())
+        results += doc["parts"]["schemes"]["results"]
+    for case in args.cases:
+        for variant in args.variants:
+            cmd = [sys.executable, __file__, "--one", case, variant, "--strain", str(args.strain), "--discard",
+                   str(args.discard), "--early", str(args.early), "--n", str(args.n), "--critical-load",
+                   str(args.critical_load), "--workdir", str(args.workdir)]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                print(proc.stderr[-3000:], file=sys.stderr)
+                raise SystemExit(f"{case} {variant} failed")
+            res = json.loads(proc.stdout.strip().splitlines()[-1])
+            results = [r for r in results if (r["case"], r["variant"]) != (case, variant)] + [res]
+            print(f"{case:9s} {variant:12s} N={res['n_particles']} strain {res['strain']:g}: eta_r "
+                  f"{res['eta_r']:.3f} ± {res['eta_r_err']:.3f}, Z {res['z']:.3f}, {res['steps_per_unit_strain']:.0f} "
+                  f"steps/strain, {res['cg_iterations_per_solve']:.1f} CG it/solve, {res['s_per_unit_strain']:.2f} "
+                  f"s/strain", flush=True)
+    order = {c: k for k, c in enumerate(CASES)}
+    vorder = {v: k for k, v in enumerate(VARIANTS)}
+    results.sort(key=lambda r: (order[r["case"]], vorder[r["variant"]]))
+    by = {(r["case"], r["variant"]): r for r in results}
+    for r in results:
+        for key in ("early_rms_deviation_from_reference", "vs_reference", "within_2_sigma_of_reference",
+                    "cost_vs_reference", "speedup_vs_euler"):
+            r.pop(key, None)
+        ref = _reference_of(by, r["case"])
+        r["reference"] = ref["variant"] if ref is not None else None
+        if ref is None or r is ref:
+            continue
+        r["early_rms_deviation_from_reference"] = _early_deviation(r, ref)
+        comb = lambda a, b: math.hypot(a, b)  # noqa: E731
+        r["vs_reference"] = {
+            "eta_r": {"diff": r["eta_r"] - ref["eta_r"], "err": comb(r["eta_r_err"], ref["eta_r_err"])},
+            "z": {"diff": r["z"] - ref["z"], "err": comb(r["z_err"], ref["z_err"])},
+            **{k: {"diff": r["budget"][k]["value"] - ref["budget"][k]["value"],
+                   "err": comb(r["budget"][k]["err"], ref["budget"][k]["err"])} for k in r["budget"]}}
+        r["within_2_sigma_of_reference"] = all(abs(v["diff"]) <= 2 * v["err"] for k, v in r["vs_reference"].items()
+                                               if k in ("eta_r", "z", "hydrodynamic", "contact", "repulsion"))
+        r["cost_vs_reference"] = ref["s_per_unit_strain"] / r["s_per_unit_strain"]
+        eu = by.get((r["case"], "euler"))
+        if eu is not None and r is not eu:
+            r["speedup_vs_euler"] = eu["s_per_unit_strain"] / r["s_per_unit_strain"]
+    print()
+    print(f"gamma_dot = {RATE}, mu_c = 0.5, k_n = 1e4, F_CL (clm) = {args.critical_load:g}; eta_r over strain >= "
+          f"{args.discard:g}; reference: {REFERENCE} (else tight), 'vs ref': eta_r, Z and the budget by origin "
+          f"within 2 combined errors")
+    print("| case | N | phi | variant | strain window | eta_r | hydro | contact | repulsion | Z | dev. early | steps/strain "
+          "| solves/step | CG it/solve | ms/step | s/strain | euler/this | peak RSS MB | vs ref (2 sigma) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- "
+          "| --- |")
+    for r in results:
+        b = r["budget"]
+        pm = lambda d: f"{d['value']:.3f} ± {d['err']:.3f}"  # noqa: E731
+        dev = r.get("early_rms_deviation_from_reference")
+        sp = r.get("speedup_vs_euler")
+        ok = r.get("within_2_sigma_of_reference")
+        print(f"| {r['case']} | {r['n_particles']} | {r['volume_fraction']:.3f} | {r['variant']} | {r['discard_strain']:g}-{r['strain']:g} | "
+              f"{r['eta_r']:.3f} ± {r['eta_r_err']:.3f} | {pm(b['hydrodynamic'])} | {pm(b['contact'])} | "
+              f"{pm(b['repulsion'])} | {r['z']:.3f} ± {r['z_err']:.3f} | "
+              f"{'' if dev is None else f'{dev:.2e}'} | {r['steps_per_unit_strain']:.0f} | {r['solves_per_step']:.2f} | "
+              f"{r['cg_iterations_per_solve']:.1f} | {r['ms_per_step']:.2f} | {r['s_per_unit_strain']:.2f} | "
+              f"{'' if sp is None else f'{sp:.1f}x'} | {r['peak_rss_mb']:.0f} | {'' if ok is None else ok} |")
+    return {"settings": {"strain": args.strain, "discard": args.discard, "early": args.early, "n": args.n,
+                         "critical_load": args.critical_load, "shear_rate": RATE, "reference": REFERENCE,
+                         "variants": {v: VARIANTS[v] for v in sorted({r["variant"] for r in results}, key=vorder.get)},
+                         "merged_from": [str(p) for p in args.merge],
+                         "note": "each row carries its own strain, discard and settings"},
+            "results": results}
+
+
+# --------------------------------------------------------------------------- LF_DEM's case
+LFDEM_PARAMS = """\
+/* LF_DEM's case for benchmarks/bench_ss_scheme.py: its defaults, mu 0.5, matched to rheodem's model */
+integration_method = {method};
+time_end = {strain}h;
+friction_model = 1;
+mu_static = 0.5;
+mu_dynamic = 0.5;
+kn = 2000r;
+kt = 0.5kn;
+lubrication_model = tangential;
+lub_max_gap = 0.5;
+lub_reduce_parameter = 1e-3;
+disp_max = 1e-3;
+sd_coeff = 1;
+contact_relaxation_time = 0r;
+contact_relaxation_time_tan = 0r;
+repulsive_length = 0.05;
+time_interval_output_config = 1000h;
+time_interval_output_data = 1e-2h;
+out_data_particle = false;
+out_data_interaction = false;
+origin_zero_flow = true;
+out_particle_stress = "";
+"""
+LFDEM_SEED = "D3N500VF0.4Bidi1.4_0.5Cubic_1_.dat"
+
+
+def _lfdem_once(binary: Path, conf: Path, work: Path, strain: float, rate: float, method: int) -> dict:
+    """One LF_DEM run in ``work`` (fresh): wall time and its data file."""
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    params = work / "params_ss.txt"
+    params.write_text(LFDEM_PARAMS.format(strain=strain, method=method))
+    shutil.copy(conf, work / conf.name)
+    env = dict(os.environ, OMP_NUM_THREADS="1", OMP_THREAD_LIMIT="1", OPENBLAS_NUM_THREADS="1")
+    cmd = [str(binary), "-r", f"{rate:g}r", conf.name, params.name]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    (work / "lfdem.log").write_text(proc.stdout + proc.stderr)
+    if proc.returncode != 0:
+        raise RuntimeError(f"LF_DEM failed ({proc.returncode}): see {work / 'lfdem.log'}")
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    return {"wall_s": wall, "data_file": str(next(work.glob("data_*.dat"))), "peak_rss_children_mb": peak,
+            "command": f"cd {work} && OMP_NUM_THREADS=1 {' '.join(cmd)}"}
+
+
+def _lfdem_eta(data_file: str, discard: float) -> dict:
+    import re
+
+    import numpy as np
+
+    names = []
+    for line in Path(data_file).read_text().splitlines():
+        m = re.match(r"#\s*(\d+):\s*(.*)", line)
+        if m:
+            names.append(m.group(2).strip())
+    data = np.loadtxt(data_file, comments="#", ndmin=2)
+    col = {nm: k for k, nm in enumerate(names)}
+    strain = data[:, col["cumulated shear strain"] if "cumulated shear strain" in col else col["shear strain"]]
+    keep = strain >= discard
+    eta, err = _block(data[keep, col["viscosity"]])
+    parts = {nm: float(data[keep, col[nm]].mean()) for nm in names if nm.startswith("Viscosity(")}
+    steps = None
+    return {"eta_r": eta, "eta_r_err": err, "strain": float(strain[-1]), "viscosity_parts": parts, "steps": steps,
+            "n_samples": int(keep.sum())}
+
+
+def _rheodem_lfdem_config(conf: Path, strain: float, rate: float, scheme: str | None) -> dict:
+    integ = {"type": "overdamped"}
+    if scheme is not None:
+        integ["scheme"] = scheme
+    return {"system": {"configuration": str(conf), "configuration_axes": "lfdem"},
+            "flow": {"type": "steady", "shear_rate": rate / (6.0 * math.pi), "strain": strain},
+            "lubrication": {"inner_cutoff": 1e-3, "outer_cutoff": 0.5},
+            "contact": {"kn": 2000.0, "kt": 1000.0, "friction": 0.5},
+            "repulsion": {"force": 0.5, "debye_length": 0.05, "cutoff": 0.5},
+            "integrator": integ,
+            "output": {"stress_samples_per_unit_strain": 100, "frames_per_unit_strain": 0,
+                       "checkpoint_interval": 1e9}}
+
+
+def _rheodem_lfdem_one(args) -> dict:
+    """Worker: one rheodem run of LF_DEM's case (``--lfdem-one SCHEME``), strain 0.2 and the full strain."""
+    import numpy as np
+
+    scheme = None if args.lfdem_one == "default" else args.lfdem_one
+    conf = SHARED / LFDEM_SEED
+    out = Path(args.workdir) / f"lfdem-rheodem-{args.lfdem_one}"
+    walls = {}
+    for strain in (0.2, args.lfdem_strain):
+        cfg = _rheodem_lfdem_config(conf, strain, args.lfdem_rate, scheme)
+        t0 = time.perf_counter()
+        r = _timed_run(cfg, out / f"strain{strain:g}")
+        walls[strain] = time.perf_counter() - t0
+    s = np.genfromtxt(out / f"strain{args.lfdem_strain:g}" / "stress.csv", delimiter=",", names=True)
+    keep = s["strain_total"] >= args.lfdem_discard
+    eta, err = _block(s["sxy"][keep] / s["rate"][keep])
+    w = r["work"]
+    return {"code": "rheodem", "variant": args.lfdem_one, "scheme": r["scheme"], "n_particles": r["sim"].system.n,
+            "volume_fraction": r["sim"].system.phi, "strain": args.lfdem_strain, "eta_r": eta, "eta_r_err": err,
+            "eta_r_minus_einstein": eta - 2.5 * r["sim"].system.phi, "wall_s": walls[args.lfdem_strain],
+            "startup_s": walls[0.2], "steps": w["steps"],
+            "cg_iterations_per_solve": w["cg_iterations"] / max(w["solves"], 1.0),
+            "solves_per_step": w["solves"] / max(w["steps"], 1.0),
+            "s_per_unit_strain": (walls[args.lfdem_strain] - walls[0.2]) / (args.lfdem_strain - 0.2),
+            "ms_per_step": 1e3 * r["wall_s"] / max(w["steps"], 1.0),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
+def lfdem(args) -> dict:
+    binary = Path(args.lfdem).resolve()
+    if not binary.is_file():
+        raise SystemExit(f"--part lfdem needs the LF_DEM binary (--lfdem), not found: {binary}")
+    conf = SHARED / LFDEM_SEED
+    rows = []
+    work = Path(args.workdir)
+    # alternate the codes, so that they see the same machine load
+    for rep in range(args.lfdem_repeats):
+        for method in args.lfdem_methods:
+            short = _lfdem_once(binary, conf, work / f"lfdem-m{method}-short", 0.2, args.lfdem_rate, method)
+            run = _lfdem_once(binary, conf, work / f"lfdem-m{method}", args.lfdem_strain, args.lfdem_rate, method)
+            row = {"code": "LF_DEM", "variant": f"integration_method {method}", "repeat": rep,
+                   "commit": args.lfdem_commit, "command": run["command"], "wall_s": run["wall_s"],
+                   "startup_s": short["wall_s"], "peak_rss_mb": run["peak_rss_children_mb"],
+                   "s_per_unit_strain": (run["wall_s"] - short["wall_s"]) / (args.lfdem_strain - 0.2),
+                   **_lfdem_eta(run["data_file"], args.lfdem_discard)}
+            row["eta_r_plus_einstein"] = row["eta_r"] + 2.5 * 0.40
+            rows.append(row)
+            print(f"LF_DEM method {method}: {row['s_per_unit_strain']:.2f} s/strain, eta_r {row['eta_r']:.3f} ± "
+                  f"{row['eta_r_err']:.3f} (+ 2.5 phi: {row['eta_r_plus_einstein']:.3f})", flush=True)
+        for variant in args.lfdem_schemes:
+            cmd = [sys.executable, __file__, "--lfdem-one", variant, "--lfdem-strain", str(args.lfdem_strain),
+                   "--lfdem-discard", str(args.lfdem_discard), "--lfdem-rate", str(args.lfdem_rate),
+                   "--workdir", str(args.workdir)]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                print(proc.stderr[-3000:], file=sys.stderr)
+                raise SystemExit(f"rheodem {variant} failed")
+            row = json.loads(proc.stdout.strip().splitlines()[-1])
+            row["repeat"] = rep
+            rows.append(row)
+            print(f"rheodem {variant} ({row['scheme']}): {row['s_per_unit_strain']:.2f} s/strain, {row['steps']:.0f} "
+                  f"steps, {row['cg_iterations_per_solve']:.1f} CG it/solve, eta_r {row['eta_r']:.3f} ± "
+                  f"{row['eta_r_err']:.3f}", flush=True)
+    import numpy as np
+
+    def med(code, variant, key="s_per_unit_strain"):
+        v = [r[key] for r in rows if r["code"] == code and r["variant"] == variant]
+        return float(np.median(v)) if v else None
+
+    lf = {m: med("LF_DEM", f"integration_method {m}") for m in args.lfdem_methods}
+    lf_fast = min(lf.values())
+    summary = []
+    print(f"\nLF_DEM's case: N = 500, phi = 0.40, -r {args.lfdem_rate:g}r, k_n 2000 F_R/a, h_out 0.5, mu_c 0.5, "
+          f"strain {args.lfdem_strain:g} minus 0.2; medians of {args.lfdem_repeats} runs")
+    print("| code | variant | s/unit strain (median) | steps to strain | CG it/solve | eta_r (rheodem convention) "
+          "| LF_DEM fastest / this |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for key in [("LF_DEM", f"integration_method {m}") for m in args.lfdem_methods] + \
+               [("rheodem", v) for v in args.lfdem_schemes]:
+        rs = [r for r in rows if (r["code"], r["variant"]) == key]
+        t = med(*key)
+        last = rs[-1]
+        eta = last["eta_r_plus_einstein"] if key[0] == "LF_DEM" else last["eta_r"]
+        ratio = lf_fast / t
+        summary.append({"code": key[0], "variant": key[1], "scheme": last.get("scheme"), "s_per_unit_strain": t,
+                        "eta_r_rheodem_convention": eta, "eta_r_err": last["eta_r_err"],
+                        "lfdem_fastest_over_this": ratio})
+        print(f"| {key[0]} | {key[1]}{' (' + last['scheme'] + ')' if key[0] == 'rheodem' else ''} | {t:.2f} | "
+              f"{last.get('steps') or ''} | {last.get('cg_iterations_per_solve', float('nan')):.1f} | "
+              f"{eta:.3f} ± {last['eta_r_err']:.3f} | {ratio:.1f}x |")
+    return {"settings": {"strain": args.lfdem_strain, "discard": args.lfdem_discard, "rate_lfdem": args.lfdem_rate,
+                         "methods": args.lfdem_methods, "schemes": args.lfdem_schemes, "repeats": args.lfdem_repeats,
+                         "lfdem": str(binary), "lfdem_commit": args.lfdem_commit,
+                         "params": LFDEM_PARAMS.format(strain=args.lfdem_strain, method="{0|1}")},
+            "runs": rows, "summary": summary}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--part", choices=("schemes", "lfdem"), default="schemes")
+    ap.add_argument("--strain", type=float, default=4.0, help="strain of each run")
+    ap.add_argument("--discard", type=float, default=1.0, help="strain discarded as the start-up transient")
+    ap.add_argument("--early", type=float, default=0.1, help="strain of the early-deviation window")
+    ap.add_argument("--n", type=int, default=500, help="particles (500: the paper's files; else random packings)")
+    ap.add_argument("--critical-load", type=float, default=0.1, help="F_CL of the clm cases")
+    ap.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
+    ap.add_argument("--variants", nargs="*", default=["euler", "heun_events", "tight", "tighter"],
+                    choices=list(VARIANTS))
+    ap.add_argument("--merge", nargs="*", default=[], type=Path,
+                    help="JSON files of earlier calls whose rows join the table (this call's runs replace theirs)")
+    ap.add_argument("--lfdem", default="/tmp/lfdem/LF_DEM/LF_DEM", help="lfdem: the LF_DEM binary")
+    ap.add_argument("--lfdem-commit", default="unknown", help="lfdem: the LF_DEM commit built")
+    ap.add_argument("--lfdem-strain", type=float, default=1.0)
+    ap.add_argument("--lfdem-discard", type=float, default=0.75)
+    ap.add_argument("--lfdem-rate", type=float, default=1.0, help="lfdem: rate in LF_DEM's units (-r Xr)")
+    ap.add_argument("--lfdem-methods", type=int, nargs="*", default=[0, 1], help="lfdem: LF_DEM integration_method")
+    ap.add_argument("--lfdem-schemes", nargs="*", default=["default", "euler"],
+                    help="lfdem: rheodem schemes (default: what the steady-shear default resolves to)")
+    ap.add_argument("--lfdem-repeats", type=int, default=3)
+    ap.add_argument("--workdir", type=Path, default=Path("/tmp/rheodem-bench-ss"))
+    ap.add_argument("--out", type=Path, default=HERE / "results" / "ss_scheme.json")
+    ap.add_argument("--one", nargs=2, metavar=("CASE", "VARIANT"), help=argparse.SUPPRESS)
+    ap.add_argument("--lfdem-one", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.one:  # worker: one run, JSON on stdout
+        print(json.dumps(run_one(*args.one, args)))
+        return
+    if args.lfdem_one:
+        print(json.dumps(_rheodem_lfdem_one(args)))
+        return
+    args.workdir.mkdir(parents=True, exist_ok=True)
+    part = {"schemes": schemes, "lfdem": lfdem}[args.part](args)
+    doc = json.loads(args.out.read_text()) if args.out.is_file() else {"benchmark": "ss_scheme", "parts": {}}
+    doc["parts"][args.part] = {"machine": os.uname().nodename, "numba_threads": os.environ["NUMBA_NUM_THREADS"],
+                               "date": time.strftime("%Y-%m-%d %H:%M"), "load_average": os.getloadavg(), **part}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"\nwritten {args.out}")
+
+
+if __name__ == "__main__":
+    main()
