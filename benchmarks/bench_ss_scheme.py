@@ -46,8 +46,8 @@ Two parts (``--part``, default ``schemes``):
   ``sd_coeff = 1``, ``contact_relaxation_time = 0``, rheodem F_r = F_R / 2, code units mu = a =
   F_R = 1 so gamma_dot = rate / (6 pi), and eta_r(rheodem) = eta_r(LF_DEM) + 2.5 phi (LF_DEM's
   stress has no Einstein term). LF_DEM runs with ``integration_method`` 0 (Euler, one solve per
-  step) and 1 (its default predictor-corrector); rheodem with the steady-shear default and with
-  ``euler``. Wall time per unit strain is that of a strain-``--lfdem-strain`` run minus a
+  step: its faster method; ``--lfdem-methods 0 1`` adds its default predictor-corrector, two
+  solves per step); rheodem with the steady-shear default and with ``euler``. Wall time per unit strain is that of a strain-``--lfdem-strain`` run minus a
   strain-0.2 run (start-up, reading and compilation cancel), over ``--lfdem-strain`` - 0.2; one
   thread (NUMBA_NUM_THREADS=1, OMP_NUM_THREADS=1); eta_r over strain >= ``--lfdem-discard``.
   The ratio reported is LF_DEM's faster method over rheodem's run.
@@ -125,15 +125,16 @@ def _timed_run(raw: dict, out: Path) -> dict:
     if out.exists():
         shutil.rmtree(out)
     sim = Simulation(raw, out, quiet=True)
-    marks: list[tuple[float, float]] = []
-    t0 = time.perf_counter()
-    sim.run(progress=lambda r: marks.append((r.value, time.perf_counter())))
-    t1 = time.perf_counter()
+    marks: list[tuple[float, float, float]] = []
+    t0, c0 = time.perf_counter(), time.process_time()
+    sim.run(progress=lambda r: marks.append((r.value, time.perf_counter(), time.process_time())))
+    t1, c1 = time.perf_counter(), time.process_time()
     # the first report comes after the t = 0 solve (compilation, reading, list build before it)
-    v0, w0 = marks[0] if marks else (0.0, t0)
+    v0, w0, cpu0 = marks[0] if marks else (0.0, t0, c0)
     work = sim.integrator.work()
     meta = json.loads((out / "run.json").read_text())
-    return {"sim": sim, "work": work, "wall_process_s": t1 - t0, "wall_s": t1 - w0, "strain_timed": meta_strain(out) - v0,
+    return {"sim": sim, "work": work, "wall_process_s": t1 - t0, "wall_s": t1 - w0, "cpu_s": c1 - cpu0,
+            "cpu_process_s": c1 - c0, "strain_timed": meta_strain(out) - v0,
             "scheme": meta["integrator"]["scheme"], "integrator_meta": meta["integrator"]}
 
 
@@ -151,9 +152,27 @@ def _block(x) -> tuple[float, float]:
     return float(b.mean), float(b.err)
 
 
+def _skipped(case: str, variant: str, args) -> dict | None:
+    """A placeholder row (NaN) when the file ``<workdir>/skip`` lists ``case variant``: a long call
+    cut short without losing the rows it has (its table is rebuilt by a later ``--merge``)."""
+    path = Path(args.workdir) / "skip"
+    if not path.is_file() or f"{case} {variant}" not in path.read_text().splitlines():
+        return None
+    nan = float("nan")
+    return {"case": case, "variant": variant, "skipped": True, "n_particles": 0, "volume_fraction": nan,
+            "strain": nan, "eta_r": nan, "eta_r_err": nan, "z": nan, "z_err": nan, "early_strain": [],
+            "early_eta": [], "budget": {k: {"value": nan, "err": nan} for k in BUDGET},
+            "steps_per_unit_strain": nan, "solves_per_step": nan, "cg_iterations_per_solve": nan,
+            "ms_per_step": nan, "s_per_unit_strain": nan, "peak_rss_mb": nan}
+
+
 def run_one(case: str, variant: str, args) -> dict:
     """One run in this process; the analysis of its stress log."""
     import numpy as np
+
+    skip = _skipped(case, variant, args)
+    if skip is not None:
+        return skip
 
     out = Path(args.workdir) / f"{case}-{variant}-{args.n}"
     r = _timed_run(case_config(case, variant, args.strain, args.n, args.critical_load), out)
@@ -186,6 +205,7 @@ def run_one(case: str, variant: str, args) -> dict:
         "rejected_steps": w["rejected_steps"], "cutoff_crossings": w["cutoff_crossings"],
         "wall_s": r["wall_s"], "wall_process_s": r["wall_process_s"], "strain_timed": strain,
         "s_per_unit_strain": r["wall_s"] / strain, "ms_per_step": 1e3 * r["wall_s"] / max(w["steps"], 1.0),
+        "cpu_s": r["cpu_s"], "cpu_s_per_unit_strain": r["cpu_s"] / strain,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "load_average_at_end": os.getloadavg()[0],
     }
@@ -215,7 +235,9 @@ def schemes(args) -> dict:
     results = []
     for path in args.merge:  # rows of earlier calls (other cases or strains), replaced by this call's
         doc = json.loads(Path(path).read_text())
-        results += doc["parts"]["schemes"]["results"]
+        rows = [r for r in doc["parts"]["schemes"]["results"] if not r.get("skipped")]
+        results = [r for r in results if (r["case"], r["variant"]) not in {(x["case"], x["variant"]) for x in rows}]
+        results += rows
     for case in args.cases:
         for variant in args.variants:
             cmd = [sys.executable, __file__, "--one", case, variant, "--strain", str(args.strain), "--discard",
@@ -237,7 +259,7 @@ def schemes(args) -> dict:
     by = {(r["case"], r["variant"]): r for r in results}
     for r in results:
         for key in ("early_rms_deviation_from_reference", "vs_reference", "within_2_sigma_of_reference",
-                    "cost_vs_reference", "speedup_vs_euler"):
+                    "cost_vs_reference", "speedup_vs_euler", "cpu_speedup_vs_euler"):
             r.pop(key, None)
         ref = _reference_of(by, r["case"])
         r["reference"] = ref["variant"] if ref is not None else None
@@ -253,29 +275,35 @@ def schemes(args) -> dict:
         r["within_2_sigma_of_reference"] = all(abs(v["diff"]) <= 2 * v["err"] for k, v in r["vs_reference"].items()
                                                if k in ("eta_r", "z", "hydrodynamic", "contact", "repulsion"))
         r["cost_vs_reference"] = ref["s_per_unit_strain"] / r["s_per_unit_strain"]
+    for r in results:
         eu = by.get((r["case"], "euler"))
         if eu is not None and r is not eu:
             r["speedup_vs_euler"] = eu["s_per_unit_strain"] / r["s_per_unit_strain"]
+            if r.get("cpu_s_per_unit_strain") and eu.get("cpu_s_per_unit_strain"):
+                r["cpu_speedup_vs_euler"] = eu["cpu_s_per_unit_strain"] / r["cpu_s_per_unit_strain"]
     print()
     print(f"gamma_dot = {RATE}, mu_c = 0.5, k_n = 1e4, F_CL (clm) = {args.critical_load:g}; eta_r over strain >= "
           f"{args.discard:g}; reference: {REFERENCE} (else tight), 'vs ref': eta_r, Z and the budget by origin "
           f"within 2 combined errors")
     print("| case | N | phi | variant | strain window | eta_r | hydro | contact | repulsion | Z | dev. early | steps/strain "
-          "| solves/step | CG it/solve | ms/step | s/strain | euler/this | peak RSS MB | vs ref (2 sigma) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- "
-          "| --- |")
+          "| solves/step | CG it/solve | ms/step | s/strain | CPU s/strain | euler/this (wall, CPU) | peak RSS MB "
+          "| vs ref (2 sigma) |")
+    print("| --- " * 20 + "|")
     for r in results:
         b = r["budget"]
         pm = lambda d: f"{d['value']:.3f} ± {d['err']:.3f}"  # noqa: E731
         dev = r.get("early_rms_deviation_from_reference")
         sp = r.get("speedup_vs_euler")
+        cs = r.get("cpu_speedup_vs_euler")
+        cpu = r.get("cpu_s_per_unit_strain")
         ok = r.get("within_2_sigma_of_reference")
         print(f"| {r['case']} | {r['n_particles']} | {r['volume_fraction']:.3f} | {r['variant']} | {r['discard_strain']:g}-{r['strain']:g} | "
               f"{r['eta_r']:.3f} ± {r['eta_r_err']:.3f} | {pm(b['hydrodynamic'])} | {pm(b['contact'])} | "
               f"{pm(b['repulsion'])} | {r['z']:.3f} ± {r['z_err']:.3f} | "
               f"{'' if dev is None else f'{dev:.2e}'} | {r['steps_per_unit_strain']:.0f} | {r['solves_per_step']:.2f} | "
               f"{r['cg_iterations_per_solve']:.1f} | {r['ms_per_step']:.2f} | {r['s_per_unit_strain']:.2f} | "
-              f"{'' if sp is None else f'{sp:.1f}x'} | {r['peak_rss_mb']:.0f} | {'' if ok is None else ok} |")
+              f"{'' if cpu is None else f'{cpu:.2f}'} | {'' if sp is None else f'{sp:.2f}x'}"
+              f"{'' if cs is None else f', {cs:.2f}x'} | {r['peak_rss_mb']:.0f} | {'' if ok is None else ok} |")
     return {"settings": {"strain": args.strain, "discard": args.discard, "early": args.early, "n": args.n,
                          "critical_load": args.critical_load, "shear_rate": RATE, "reference": REFERENCE,
                          "variants": {v: VARIANTS[v] for v in sorted({r["variant"] for r in results}, key=vorder.get)},
@@ -323,13 +351,15 @@ def _lfdem_once(binary: Path, conf: Path, work: Path, strain: float, rate: float
     env = dict(os.environ, OMP_NUM_THREADS="1", OMP_THREAD_LIMIT="1", OPENBLAS_NUM_THREADS="1")
     cmd = [str(binary), "-r", f"{rate:g}r", conf.name, params.name]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True)
+    with open(work / "lfdem.log", "w") as log:
+        proc = subprocess.Popen(cmd, cwd=work, env=env, stdout=log, stderr=subprocess.STDOUT)
+        _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak memory
     wall = time.perf_counter() - t0
-    (work / "lfdem.log").write_text(proc.stdout + proc.stderr)
+    proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         raise RuntimeError(f"LF_DEM failed ({proc.returncode}): see {work / 'lfdem.log'}")
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
-    return {"wall_s": wall, "data_file": str(next(work.glob("data_*.dat"))), "peak_rss_children_mb": peak,
+    peak = usage.ru_maxrss / 1024.0
+    return {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "data_file": str(next(work.glob("data_*.dat"))), "peak_rss_children_mb": peak,
             "command": f"cd {work} && OMP_NUM_THREADS=1 {' '.join(cmd)}"}
 
 
@@ -349,7 +379,9 @@ def _lfdem_eta(data_file: str, discard: float) -> dict:
     keep = strain >= discard
     eta, err = _block(data[keep, col["viscosity"]])
     parts = {nm: float(data[keep, col[nm]].mean()) for nm in names if nm.startswith("Viscosity(")}
-    steps = None
+    # steps from its recorded dt: sum of (strain interval) / (rate dt) between the output rows
+    dstrain = np.diff(np.concatenate([[0.0], strain]))
+    steps = float(np.sum(dstrain / (data[:, col["shear rate"]] * data[:, col["dt"]])))
     return {"eta_r": eta, "eta_r_err": err, "strain": float(strain[-1]), "viscosity_parts": parts, "steps": steps,
             "n_samples": int(keep.sum())}
 
@@ -369,18 +401,21 @@ def _rheodem_lfdem_config(conf: Path, strain: float, rate: float, scheme: str | 
 
 
 def _rheodem_lfdem_one(args) -> dict:
-    """Worker: one rheodem run of LF_DEM's case (``--lfdem-one SCHEME``), strain 0.2 and the full strain."""
+    """Worker: rheodem on LF_DEM's case (``--lfdem-one SCHEME``): a warm-up, the short and the full strain."""
     import numpy as np
 
     scheme = None if args.lfdem_one == "default" else args.lfdem_one
     conf = SHARED / LFDEM_SEED
     out = Path(args.workdir) / f"lfdem-rheodem-{args.lfdem_one}"
-    walls = {}
-    for strain in (0.2, args.lfdem_strain):
+    walls, cpus = {}, {}
+    # warm-up (loading the compiled kernels), then the short and the full run in this process
+    _timed_run(_rheodem_lfdem_config(conf, 0.02, args.lfdem_rate, scheme), out / "warmup")
+    for strain in (args.lfdem_short, args.lfdem_strain):
         cfg = _rheodem_lfdem_config(conf, strain, args.lfdem_rate, scheme)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = _timed_run(cfg, out / f"strain{strain:g}")
         walls[strain] = time.perf_counter() - t0
+        cpus[strain] = time.process_time() - c0
     s = np.genfromtxt(out / f"strain{args.lfdem_strain:g}" / "stress.csv", delimiter=",", names=True)
     keep = s["strain_total"] >= args.lfdem_discard
     eta, err = _block(s["sxy"][keep] / s["rate"][keep])
@@ -388,12 +423,15 @@ def _rheodem_lfdem_one(args) -> dict:
     return {"code": "rheodem", "variant": args.lfdem_one, "scheme": r["scheme"], "n_particles": r["sim"].system.n,
             "volume_fraction": r["sim"].system.phi, "strain": args.lfdem_strain, "eta_r": eta, "eta_r_err": err,
             "eta_r_minus_einstein": eta - 2.5 * r["sim"].system.phi, "wall_s": walls[args.lfdem_strain],
-            "startup_s": walls[0.2], "steps": w["steps"],
+            "startup_s": walls[args.lfdem_short], "steps": w["steps"],
             "cg_iterations_per_solve": w["cg_iterations"] / max(w["solves"], 1.0),
             "solves_per_step": w["solves"] / max(w["steps"], 1.0),
-            "s_per_unit_strain": (walls[args.lfdem_strain] - walls[0.2]) / (args.lfdem_strain - 0.2),
+            "s_per_unit_strain": (walls[args.lfdem_strain] - walls[args.lfdem_short]) / (args.lfdem_strain - args.lfdem_short),
+            "cpu_s_per_unit_strain": (cpus[args.lfdem_strain] - cpus[args.lfdem_short]) /
+                                     (args.lfdem_strain - args.lfdem_short),
             "ms_per_step": 1e3 * r["wall_s"] / max(w["steps"], 1.0),
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            "load_average_at_end": os.getloadavg()[0]}
 
 
 def lfdem(args) -> dict:
@@ -404,21 +442,25 @@ def lfdem(args) -> dict:
     rows = []
     work = Path(args.workdir)
     # alternate the codes, so that they see the same machine load
-    for rep in range(args.lfdem_repeats):
-        for method in args.lfdem_methods:
-            short = _lfdem_once(binary, conf, work / f"lfdem-m{method}-short", 0.2, args.lfdem_rate, method)
+    for rep in range(max(args.lfdem_repeats, args.rheodem_repeats)):
+        for method in (args.lfdem_methods if rep < args.lfdem_repeats else []):
+            short = _lfdem_once(binary, conf, work / f"lfdem-m{method}-short", args.lfdem_short, args.lfdem_rate,
+                                method)
             run = _lfdem_once(binary, conf, work / f"lfdem-m{method}", args.lfdem_strain, args.lfdem_rate, method)
             row = {"code": "LF_DEM", "variant": f"integration_method {method}", "repeat": rep,
                    "commit": args.lfdem_commit, "command": run["command"], "wall_s": run["wall_s"],
                    "startup_s": short["wall_s"], "peak_rss_mb": run["peak_rss_children_mb"],
-                   "s_per_unit_strain": (run["wall_s"] - short["wall_s"]) / (args.lfdem_strain - 0.2),
+                   "s_per_unit_strain": (run["wall_s"] - short["wall_s"]) / (args.lfdem_strain - args.lfdem_short),
+                   "cpu_s": run["cpu_s"], "cpu_s_short": short["cpu_s"],
+                   "cpu_s_per_unit_strain": (run["cpu_s"] - short["cpu_s"]) / (args.lfdem_strain - args.lfdem_short),
                    **_lfdem_eta(run["data_file"], args.lfdem_discard)}
             row["eta_r_plus_einstein"] = row["eta_r"] + 2.5 * 0.40
             rows.append(row)
             print(f"LF_DEM method {method}: {row['s_per_unit_strain']:.2f} s/strain, eta_r {row['eta_r']:.3f} ± "
                   f"{row['eta_r_err']:.3f} (+ 2.5 phi: {row['eta_r_plus_einstein']:.3f})", flush=True)
-        for variant in args.lfdem_schemes:
+        for variant in (args.lfdem_schemes if rep < args.rheodem_repeats else []):
             cmd = [sys.executable, __file__, "--lfdem-one", variant, "--lfdem-strain", str(args.lfdem_strain),
+                   "--lfdem-short", str(args.lfdem_short),
                    "--lfdem-discard", str(args.lfdem_discard), "--lfdem-rate", str(args.lfdem_rate),
                    "--workdir", str(args.workdir)]
             proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -438,28 +480,37 @@ def lfdem(args) -> dict:
         return float(np.median(v)) if v else None
 
     lf = {m: med("LF_DEM", f"integration_method {m}") for m in args.lfdem_methods}
-    lf_fast = min(lf.values())
+    lf_fast = min(lf.values()) if lf else None
+    lfc = {m: med("LF_DEM", f"integration_method {m}", "cpu_s_per_unit_strain") for m in args.lfdem_methods}
+    lf_fast_cpu = min(lfc.values()) if lfc else None
     summary = []
     print(f"\nLF_DEM's case: N = 500, phi = 0.40, -r {args.lfdem_rate:g}r, k_n 2000 F_R/a, h_out 0.5, mu_c 0.5, "
-          f"strain {args.lfdem_strain:g} minus 0.2; medians of {args.lfdem_repeats} runs")
-    print("| code | variant | s/unit strain (median) | steps to strain | CG it/solve | eta_r (rheodem convention) "
-          "| LF_DEM fastest / this |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+          f"strain {args.lfdem_strain:g} minus {args.lfdem_short:g}; medians of {args.lfdem_repeats} (LF_DEM) / {args.rheodem_repeats} "
+          f"(rheodem) runs, one thread")
+    print("| code | variant | s/unit strain (median) | CPU s/unit strain (median) | steps to strain | CG it/solve "
+          "| eta_r (rheodem convention) | LF_DEM fastest / this (wall, CPU) | peak RSS MB |")
+    print("| --- " * 9 + "|")
     for key in [("LF_DEM", f"integration_method {m}") for m in args.lfdem_methods] + \
                [("rheodem", v) for v in args.lfdem_schemes]:
         rs = [r for r in rows if (r["code"], r["variant"]) == key]
         t = med(*key)
         last = rs[-1]
         eta = last["eta_r_plus_einstein"] if key[0] == "LF_DEM" else last["eta_r"]
-        ratio = lf_fast / t
+        tc = med(*key, "cpu_s_per_unit_strain")
+        ratio = lf_fast / t if lf_fast is not None else float('nan')
+        ratio_cpu = lf_fast_cpu / tc if lf_fast_cpu is not None else float('nan')
         summary.append({"code": key[0], "variant": key[1], "scheme": last.get("scheme"), "s_per_unit_strain": t,
+                        "cpu_s_per_unit_strain": tc, "steps": last.get("steps"),
                         "eta_r_rheodem_convention": eta, "eta_r_err": last["eta_r_err"],
-                        "lfdem_fastest_over_this": ratio})
+                        "lfdem_fastest_over_this": ratio, "lfdem_fastest_over_this_cpu": ratio_cpu,
+                        "peak_rss_mb": last["peak_rss_mb"], "wall_s_of_runs": [r["s_per_unit_strain"] for r in rs],
+                        "cpu_s_of_runs": [r["cpu_s_per_unit_strain"] for r in rs]})
         print(f"| {key[0]} | {key[1]}{' (' + last['scheme'] + ')' if key[0] == 'rheodem' else ''} | {t:.2f} | "
-              f"{last.get('steps') or ''} | {last.get('cg_iterations_per_solve', float('nan')):.1f} | "
-              f"{eta:.3f} ± {last['eta_r_err']:.3f} | {ratio:.1f}x |")
-    return {"settings": {"strain": args.lfdem_strain, "discard": args.lfdem_discard, "rate_lfdem": args.lfdem_rate,
+              f"{tc:.2f} | {last.get('steps') or 0:.0f} | {last.get('cg_iterations_per_solve', float('nan')):.1f} | "
+              f"{eta:.3f} ± {last['eta_r_err']:.3f} | {ratio:.1f}x, {ratio_cpu:.1f}x | {last['peak_rss_mb']:.0f} |")
+    return {"settings": {"strain": args.lfdem_strain, "short_strain": args.lfdem_short, "discard": args.lfdem_discard, "rate_lfdem": args.lfdem_rate,
                          "methods": args.lfdem_methods, "schemes": args.lfdem_schemes, "repeats": args.lfdem_repeats,
+                         "rheodem_repeats": args.rheodem_repeats,
                          "lfdem": str(binary), "lfdem_commit": args.lfdem_commit,
                          "params": LFDEM_PARAMS.format(strain=args.lfdem_strain, method="{0|1}")},
             "runs": rows, "summary": summary}
@@ -481,12 +532,17 @@ def main() -> None:
     ap.add_argument("--lfdem", default="/tmp/lfdem/LF_DEM/LF_DEM", help="lfdem: the LF_DEM binary")
     ap.add_argument("--lfdem-commit", default="unknown", help="lfdem: the LF_DEM commit built")
     ap.add_argument("--lfdem-strain", type=float, default=1.0)
+    ap.add_argument("--lfdem-short", type=float, default=0.2, help="lfdem: strain of the run whose wall time is "
+                    "subtracted (start-up)")
     ap.add_argument("--lfdem-discard", type=float, default=0.75)
     ap.add_argument("--lfdem-rate", type=float, default=1.0, help="lfdem: rate in LF_DEM's units (-r Xr)")
-    ap.add_argument("--lfdem-methods", type=int, nargs="*", default=[0, 1], help="lfdem: LF_DEM integration_method")
+    ap.add_argument("--lfdem-methods", type=int, nargs="*", default=[0],
+                    help="lfdem: LF_DEM integration_method (0 Euler, one solve per step; 1 its default "
+                         "predictor-corrector, two)")
     ap.add_argument("--lfdem-schemes", nargs="*", default=["default", "euler"],
                     help="lfdem: rheodem schemes (default: what the steady-shear default resolves to)")
-    ap.add_argument("--lfdem-repeats", type=int, default=3)
+    ap.add_argument("--lfdem-repeats", type=int, default=1, help="lfdem: LF_DEM runs of each method")
+    ap.add_argument("--rheodem-repeats", type=int, default=3, help="lfdem: rheodem runs of each scheme")
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/rheodem-bench-ss"))
     ap.add_argument("--out", type=Path, default=HERE / "results" / "ss_scheme.json")
     ap.add_argument("--one", nargs=2, metavar=("CASE", "VARIANT"), help=argparse.SUPPRESS)
