@@ -47,7 +47,8 @@ Two parts (``--part``, default ``schemes``):
   F_R = 1 so gamma_dot = rate / (6 pi), and eta_r(rheodem) = eta_r(LF_DEM) + 2.5 phi (LF_DEM's
   stress has no Einstein term). LF_DEM runs with ``integration_method`` 0 (Euler, one solve per
   step: its faster method; ``--lfdem-methods 0 1`` adds its default predictor-corrector, two
-  solves per step); rheodem with the steady-shear default and with ``euler``. Wall time per unit strain is that of a strain-``--lfdem-strain`` run minus a
+  solves per step); rheodem with the steady-shear default and with ``euler``. Wall time per unit
+  strain is that of a strain-``--lfdem-strain`` run minus a
   strain-0.2 run (start-up, reading and compilation cancel), over ``--lfdem-strain`` - 0.2; one
   thread (NUMBA_NUM_THREADS=1, OMP_NUM_THREADS=1); eta_r over strain >= ``--lfdem-discard``.
   The ratio reported is LF_DEM's faster method over rheodem's run.
@@ -176,6 +177,30 @@ def run_one(case: str, variant: str, args) -> dict:
 
     out = Path(args.workdir) / f"{case}-{variant}-{args.n}"
     r = _timed_run(case_config(case, variant, args.strain, args.n, args.critical_load), out)
+    r["n"], r["phi"] = r["sim"].system.n, r["sim"].system.phi
+    return _analyse(case, variant, args, out, r)
+
+
+def row_from_dir(case: str, variant: str, args, out: Path) -> dict:
+    """The row of a finished run directory of an earlier call that could not report (``--from-dirs``):
+    counters from its run.json, wall time from its start and finish stamps (start-up included), no
+    CPU time."""
+    from datetime import datetime
+
+    meta = json.loads((out / "run.json").read_text())
+    integ = meta["integrator"]
+    wall = (datetime.fromisoformat(meta["finished"]) - datetime.fromisoformat(meta["started"])).total_seconds()
+    work = {k: float(integ[k]) for k in ("steps", "solves", "cg_iterations", "rejected_steps", "cutoff_crossings")}
+    r = {"work": work, "wall_s": wall, "wall_process_s": wall, "cpu_s": None, "strain_timed": meta_strain(out),
+         "scheme": integ["scheme"], "n": meta["system"]["n_particles"], "phi": meta["system"]["volume_fraction"]}
+    row = _analyse(case, variant, args, out, r)
+    row.update(timing="run.json stamps (start-up included)", peak_rss_mb=None, load_average_at_end=None)
+    return row
+
+
+def _analyse(case: str, variant: str, args, out: Path, r: dict) -> dict:
+    import numpy as np
+
     s = np.genfromtxt(out / "stress.csv", delimiter=",", names=True)
     keep = s["strain_total"] >= args.discard
     rate = s["rate"][keep]
@@ -184,7 +209,7 @@ def run_one(case: str, variant: str, args) -> dict:
     for name, cols in BUDGET.items():
         m, e = _block(sum(s[c][keep] for c in cols) / rate)
         budget[name] = {"value": m, "err": e}
-    n = r["sim"].system.n
+    n = r["n"]
     z, z_err = _block(2.0 * s["n_contacts"][keep] / n)
     zf, zf_err = _block(2.0 * s["n_frictional"][keep] / n)
     w = r["work"]
@@ -192,7 +217,8 @@ def run_one(case: str, variant: str, args) -> dict:
     early = s["strain_total"] <= args.early
     return {
         "case": case, "variant": variant, "scheme": r["scheme"], "settings": VARIANTS[variant],
-        "n_particles": n, "volume_fraction": r["sim"].system.phi, "shear_rate": RATE,
+        "n_requested": args.n,
+        "n_particles": n, "volume_fraction": r["phi"], "shear_rate": RATE,
         "critical_load": args.critical_load if CASES[case][1] == "clm" else 0.0,
         "strain": float(s["strain_total"][-1]), "discard_strain": args.discard, "samples": int(keep.sum()),
         "eta_r": eta, "eta_r_err": eta_err, "budget": budget, "z": z, "z_err": z_err,
@@ -205,22 +231,38 @@ def run_one(case: str, variant: str, args) -> dict:
         "rejected_steps": w["rejected_steps"], "cutoff_crossings": w["cutoff_crossings"],
         "wall_s": r["wall_s"], "wall_process_s": r["wall_process_s"], "strain_timed": strain,
         "s_per_unit_strain": r["wall_s"] / strain, "ms_per_step": 1e3 * r["wall_s"] / max(w["steps"], 1.0),
-        "cpu_s": r["cpu_s"], "cpu_s_per_unit_strain": r["cpu_s"] / strain,
+        "cpu_s": r["cpu_s"], "cpu_s_per_unit_strain": None if r["cpu_s"] is None else r["cpu_s"] / strain,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "load_average_at_end": os.getloadavg()[0],
     }
 
 
-def _early_deviation(run: dict, ref: dict) -> float | None:
-    """RMS of eta_r(strain) - eta_r,ref(strain) over the common early samples (same strains)."""
+def _reload_early(row: dict, dirs: list[Path], early: float) -> None:
+    """Refresh a row's early eta_r(strain) series from its run directory (``<dir>/<case>-<variant>-<N>``
+    in one of ``dirs``), so rows of earlier calls get the window of this one."""
+    import numpy as np
+
+    for d in dirs:
+        path = Path(d) / f"{row['case']}-{row['variant']}-{row.get('n_requested', 500)}" / "stress.csv"
+        if path.is_file():
+            s = np.genfromtxt(path, delimiter=",", names=True)
+            k = s["strain_total"] <= early + 1e-9
+            row["early_strain"] = [float(x) for x in s["strain_total"][k]]
+            row["early_eta"] = [float(x) for x in s["sxy"][k] / s["rate"][k]]
+            return
+
+
+def _early_deviation(run: dict, ref: dict, upto: float | None = None) -> float | None:
+    """RMS of eta_r(strain) - eta_r,ref(strain) over the common early samples (same strains), up to
+    strain ``upto`` (None: all of the stored window), relative to the reference's mean there."""
     import numpy as np
 
     a = dict(zip(np.round(run["early_strain"], 9), run["early_eta"]))
     b = dict(zip(np.round(ref["early_strain"], 9), ref["early_eta"]))
-    common = sorted(set(a) & set(b) - {0.0})
+    common = sorted(k for k in set(a) & set(b) - {0.0} if upto is None or k <= upto + 1e-9)
     if not common:
         return None
-    return float(np.sqrt(np.mean([(a[k] - b[k]) ** 2 for k in common])))
+    return float(np.sqrt(np.mean([(a[k] - b[k]) ** 2 for k in common])) / np.mean([b[k] for k in common]))
 
 
 def _reference_of(by: dict, case: str) -> dict | None:
@@ -240,6 +282,14 @@ def schemes(args) -> dict:
         results += rows
     for case in args.cases:
         for variant in args.variants:
+            done = [Path(d) / f"{case}-{variant}-{args.n}" for d in args.from_dirs]
+            done = [d for d in done if (d / "run.json").is_file()
+                    and json.loads((d / "run.json").read_text()).get("status") == "finished"]
+            if done:
+                res = row_from_dir(case, variant, args, done[0])
+                results = [r for r in results if (r["case"], r["variant"]) != (case, variant)] + [res]
+                print(f"{case:9s} {variant:12s} from {done[0]}", flush=True)
+                continue
             cmd = [sys.executable, __file__, "--one", case, variant, "--strain", str(args.strain), "--discard",
                    str(args.discard), "--early", str(args.early), "--n", str(args.n), "--critical-load",
                    str(args.critical_load), "--workdir", str(args.workdir)]
@@ -258,7 +308,9 @@ def schemes(args) -> dict:
     results.sort(key=lambda r: (order[r["case"]], vorder[r["variant"]]))
     by = {(r["case"], r["variant"]): r for r in results}
     for r in results:
-        for key in ("early_rms_deviation_from_reference", "vs_reference", "within_2_sigma_of_reference",
+        _reload_early(r, args.run_dirs + [args.workdir], args.early)
+        for key in ("early_rms_deviation_from_reference", "early_rms_deviation_from_reference_0.25", "vs_reference",
+                    "within_2_sigma_of_reference",
                     "cost_vs_reference", "speedup_vs_euler", "cpu_speedup_vs_euler"):
             r.pop(key, None)
         ref = _reference_of(by, r["case"])
@@ -266,6 +318,7 @@ def schemes(args) -> dict:
         if ref is None or r is ref:
             continue
         r["early_rms_deviation_from_reference"] = _early_deviation(r, ref)
+        r["early_rms_deviation_from_reference_0.25"] = _early_deviation(r, ref, 0.25)
         comb = lambda a, b: math.hypot(a, b)  # noqa: E731
         r["vs_reference"] = {
             "eta_r": {"diff": r["eta_r"] - ref["eta_r"], "err": comb(r["eta_r_err"], ref["eta_r_err"])},
@@ -285,7 +338,8 @@ def schemes(args) -> dict:
     print(f"gamma_dot = {RATE}, mu_c = 0.5, k_n = 1e4, F_CL (clm) = {args.critical_load:g}; eta_r over strain >= "
           f"{args.discard:g}; reference: {REFERENCE} (else tight), 'vs ref': eta_r, Z and the budget by origin "
           f"within 2 combined errors")
-    print("| case | N | phi | variant | strain window | eta_r | hydro | contact | repulsion | Z | dev. early | steps/strain "
+    print("| case | N | phi | variant | strain window | eta_r | hydro | contact | repulsion | Z "
+          "| dev. from ref (0-0.25, 0-early) | steps/strain "
           "| solves/step | CG it/solve | ms/step | s/strain | CPU s/strain | euler/this (wall, CPU) | peak RSS MB "
           "| vs ref (2 sigma) |")
     print("| --- " * 20 + "|")
@@ -293,17 +347,21 @@ def schemes(args) -> dict:
         b = r["budget"]
         pm = lambda d: f"{d['value']:.3f} ± {d['err']:.3f}"  # noqa: E731
         dev = r.get("early_rms_deviation_from_reference")
+        dev25 = r.get("early_rms_deviation_from_reference_0.25")
         sp = r.get("speedup_vs_euler")
         cs = r.get("cpu_speedup_vs_euler")
         cpu = r.get("cpu_s_per_unit_strain")
+        rss = "" if r.get("peak_rss_mb") is None else f"{r['peak_rss_mb']:.0f}"
         ok = r.get("within_2_sigma_of_reference")
-        print(f"| {r['case']} | {r['n_particles']} | {r['volume_fraction']:.3f} | {r['variant']} | {r['discard_strain']:g}-{r['strain']:g} | "
+        print(f"| {r['case']} | {r['n_particles']} | {r['volume_fraction']:.3f} | {r['variant']} | "
+              f"{r['discard_strain']:g}-{r['strain']:g} | "
               f"{r['eta_r']:.3f} ± {r['eta_r_err']:.3f} | {pm(b['hydrodynamic'])} | {pm(b['contact'])} | "
               f"{pm(b['repulsion'])} | {r['z']:.3f} ± {r['z_err']:.3f} | "
-              f"{'' if dev is None else f'{dev:.2e}'} | {r['steps_per_unit_strain']:.0f} | {r['solves_per_step']:.2f} | "
+              f"{'' if dev is None else f'{dev25:.1e}, {dev:.1e}'} | {r['steps_per_unit_strain']:.0f} | "
+              f"{r['solves_per_step']:.2f} | "
               f"{r['cg_iterations_per_solve']:.1f} | {r['ms_per_step']:.2f} | {r['s_per_unit_strain']:.2f} | "
               f"{'' if cpu is None else f'{cpu:.2f}'} | {'' if sp is None else f'{sp:.2f}x'}"
-              f"{'' if cs is None else f', {cs:.2f}x'} | {r['peak_rss_mb']:.0f} | {'' if ok is None else ok} |")
+              f"{'' if cs is None else f', {cs:.2f}x'} | {rss} | {'' if ok is None else ok} |")
     return {"settings": {"strain": args.strain, "discard": args.discard, "early": args.early, "n": args.n,
                          "critical_load": args.critical_load, "shear_rate": RATE, "reference": REFERENCE,
                          "variants": {v: VARIANTS[v] for v in sorted({r["variant"] for r in results}, key=vorder.get)},
@@ -359,7 +417,8 @@ def _lfdem_once(binary: Path, conf: Path, work: Path, strain: float, rate: float
     if proc.returncode != 0:
         raise RuntimeError(f"LF_DEM failed ({proc.returncode}): see {work / 'lfdem.log'}")
     peak = usage.ru_maxrss / 1024.0
-    return {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "data_file": str(next(work.glob("data_*.dat"))), "peak_rss_children_mb": peak,
+    return {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "data_file": str(next(work.glob("data_*.dat"))),
+            "peak_rss_children_mb": peak,
             "command": f"cd {work} && OMP_NUM_THREADS=1 {' '.join(cmd)}"}
 
 
@@ -426,7 +485,8 @@ def _rheodem_lfdem_one(args) -> dict:
             "startup_s": walls[args.lfdem_short], "steps": w["steps"],
             "cg_iterations_per_solve": w["cg_iterations"] / max(w["solves"], 1.0),
             "solves_per_step": w["solves"] / max(w["steps"], 1.0),
-            "s_per_unit_strain": (walls[args.lfdem_strain] - walls[args.lfdem_short]) / (args.lfdem_strain - args.lfdem_short),
+            "s_per_unit_strain": (walls[args.lfdem_strain] - walls[args.lfdem_short]) /
+                                 (args.lfdem_strain - args.lfdem_short),
             "cpu_s_per_unit_strain": (cpus[args.lfdem_strain] - cpus[args.lfdem_short]) /
                                      (args.lfdem_strain - args.lfdem_short),
             "ms_per_step": 1e3 * r["wall_s"] / max(w["steps"], 1.0),
@@ -485,7 +545,8 @@ def lfdem(args) -> dict:
     lf_fast_cpu = min(lfc.values()) if lfc else None
     summary = []
     print(f"\nLF_DEM's case: N = 500, phi = 0.40, -r {args.lfdem_rate:g}r, k_n 2000 F_R/a, h_out 0.5, mu_c 0.5, "
-          f"strain {args.lfdem_strain:g} minus {args.lfdem_short:g}; medians of {args.lfdem_repeats} (LF_DEM) / {args.rheodem_repeats} "
+          f"strain {args.lfdem_strain:g} minus {args.lfdem_short:g}; medians of {args.lfdem_repeats} (LF_DEM) / "
+          f"{args.rheodem_repeats} "
           f"(rheodem) runs, one thread")
     print("| code | variant | s/unit strain (median) | CPU s/unit strain (median) | steps to strain | CG it/solve "
           "| eta_r (rheodem convention) | LF_DEM fastest / this (wall, CPU) | peak RSS MB |")
@@ -508,7 +569,8 @@ def lfdem(args) -> dict:
         print(f"| {key[0]} | {key[1]}{' (' + last['scheme'] + ')' if key[0] == 'rheodem' else ''} | {t:.2f} | "
               f"{tc:.2f} | {last.get('steps') or 0:.0f} | {last.get('cg_iterations_per_solve', float('nan')):.1f} | "
               f"{eta:.3f} ± {last['eta_r_err']:.3f} | {ratio:.1f}x, {ratio_cpu:.1f}x | {last['peak_rss_mb']:.0f} |")
-    return {"settings": {"strain": args.lfdem_strain, "short_strain": args.lfdem_short, "discard": args.lfdem_discard, "rate_lfdem": args.lfdem_rate,
+    return {"settings": {"strain": args.lfdem_strain, "short_strain": args.lfdem_short, "discard": args.lfdem_discard,
+                         "rate_lfdem": args.lfdem_rate,
                          "methods": args.lfdem_methods, "schemes": args.lfdem_schemes, "repeats": args.lfdem_repeats,
                          "rheodem_repeats": args.rheodem_repeats,
                          "lfdem": str(binary), "lfdem_commit": args.lfdem_commit,
@@ -521,12 +583,16 @@ def main() -> None:
     ap.add_argument("--part", choices=("schemes", "lfdem"), default="schemes")
     ap.add_argument("--strain", type=float, default=4.0, help="strain of each run")
     ap.add_argument("--discard", type=float, default=1.0, help="strain discarded as the start-up transient")
-    ap.add_argument("--early", type=float, default=0.1, help="strain of the early-deviation window")
+    ap.add_argument("--early", type=float, default=1.0, help="strain of the early-deviation window")
+    ap.add_argument("--run-dirs", nargs="*", default=[], type=Path,
+                    help="work directories of earlier calls (their runs' early series are re-read with this --early)")
     ap.add_argument("--n", type=int, default=500, help="particles (500: the paper's files; else random packings)")
     ap.add_argument("--critical-load", type=float, default=0.1, help="F_CL of the clm cases")
     ap.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
     ap.add_argument("--variants", nargs="*", default=["euler", "heun_events", "tight", "tighter"],
                     choices=list(VARIANTS))
+    ap.add_argument("--from-dirs", nargs="*", default=[], type=Path,
+                    help="work directories whose finished runs of the requested cases are read, not run again")
     ap.add_argument("--merge", nargs="*", default=[], type=Path,
                     help="JSON files of earlier calls whose rows join the table (this call's runs replace theirs)")
     ap.add_argument("--lfdem", default="/tmp/lfdem/LF_DEM/LF_DEM", help="lfdem: the LF_DEM binary")
