@@ -370,6 +370,106 @@ def schemes(args) -> dict:
             "results": results}
 
 
+# --------------------------------------------------------------------------- cost in the steady state
+def _steady_configuration(run_dir: Path, dest: Path) -> Path:
+    """The last frame of a finished run (at a whole strain: no Lees–Edwards offset) as a
+    configuration file in rheodem's axes."""
+    import gsd.hoomd
+    import numpy as np
+
+    with gsd.hoomd.open(run_dir / "trajectory.gsd") as f:
+        fr = f[-1]
+        pos = np.array(fr.log["particles/position64"])
+        strain = float(fr.log["rheodem/strain"][0])
+        radii = 0.5 * np.array(fr.particles.diameter, float)
+    box = [float(x) for x in json.loads((run_dir / "run.json").read_text())["system"]["box"]]  # gsd's is float32
+    if abs(strain - round(strain)) > 1e-9:
+        raise SystemExit(f"{run_dir}: its last frame is at strain {strain}, not a whole strain")
+    small = int(np.sum(radii == radii.min()))
+    lines = ["# np1 np2 vf lx ly lz vf1 vf2 disp",
+             f"# {small} {len(radii) - small} 0 {box[0]!r} {box[1]!r} {box[2]!r} 0 0 0"]
+    lines += [" ".join(repr(float(v)) for v in (x, y, z, r)) for (x, y, z), r in zip(pos, radii)]
+    dest.write_text("\n".join(lines) + "\n")
+    return dest
+
+
+def _cost_one(args) -> dict:
+    """Worker (``--cost-one CASE VARIANT``): CPU and wall time of ``--cost-strain`` from the steady
+    configuration ``--cost-conf``."""
+    case, variant = args.cost_one
+    raw = case_config(case, variant, args.cost_strain, 500, args.critical_load)
+    raw["system"] = {"configuration": str(args.cost_conf), "configuration_axes": "rheodem"}
+    out = Path(args.workdir) / f"cost-{case}-{variant}"
+    _timed_run(case_config(case, variant, 0.02, 500, args.critical_load) | {"system": raw["system"]},
+               out.with_name(out.name + "-warmup"))
+    r = _timed_run(raw, out)
+    w = r["work"]
+    return {"case": case, "variant": variant, "scheme": r["scheme"], "strain": r["strain_timed"],
+            "cpu_s_per_unit_strain": r["cpu_s"] / r["strain_timed"],
+            "s_per_unit_strain": r["wall_s"] / r["strain_timed"], "steps_per_unit_strain": w["steps"] / r["strain_timed"],
+            "solves_per_step": w["solves"] / max(w["steps"], 1),
+            "cg_iterations_per_solve": w["cg_iterations"] / max(w["solves"], 1), "rejected_steps": w["rejected_steps"],
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            "load_average_at_end": os.getloadavg()[0]}
+
+
+def cost(args) -> dict:
+    """Per case: the last frame of its euler run in ``--from-dirs`` (a steady state), then every
+    variant run over ``--cost-strain`` from it, variants alternating, ``--repeats`` times."""
+    import numpy as np
+
+    rows = []
+    work = Path(args.workdir)
+    for case in args.cases:
+        src = next((Path(d) / f"{case}-euler-500" for d in args.from_dirs
+                    if (Path(d) / f"{case}-euler-500" / "trajectory.gsd").is_file()), None)
+        if src is None:
+            print(f"{case}: no finished euler run in --from-dirs; skipped")
+            continue
+        conf = _steady_configuration(src, work / f"steady-{case}.dat")
+        for rep in range(args.repeats):
+            for variant in args.variants:
+                cmd = [sys.executable, __file__, "--cost-one", case, variant, "--cost-strain", str(args.cost_strain),
+                       "--cost-conf", str(conf), "--critical-load", str(args.critical_load),
+                       "--workdir", str(args.workdir)]
+                proc = subprocess.run(cmd, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    print(proc.stderr[-3000:], file=sys.stderr)
+                    raise SystemExit(f"cost {case} {variant} failed")
+                row = json.loads(proc.stdout.strip().splitlines()[-1])
+                row["repeat"], row["from"] = rep, str(src)
+                rows.append(row)
+                print(f"{case:9s} {variant:12s} #{rep}: {row['cpu_s_per_unit_strain']:.2f} CPU s/strain "
+                      f"({row['s_per_unit_strain']:.2f} wall), {row['steps_per_unit_strain']:.0f} steps/strain, "
+                      f"{row['solves_per_step']:.2f} solves/step, {row['cg_iterations_per_solve']:.1f} CG it/solve",
+                      flush=True)
+    summary = []
+    print(f"\ncost from the steady state (last frame of the euler run), strain {args.cost_strain:g}, medians of "
+          f"{args.repeats}")
+    print("| case | variant | CPU s/strain | wall s/strain | steps/strain | solves/step | CG it/solve | "
+          "euler / this (CPU) | peak RSS MB |")
+    print("| --- " * 9 + "|")
+    for case in args.cases:
+        med = {}
+        for variant in args.variants:
+            rs = [r for r in rows if r["case"] == case and r["variant"] == variant]
+            if not rs:
+                continue
+            m = {k: float(np.median([r[k] for r in rs])) for k in ("cpu_s_per_unit_strain", "s_per_unit_strain",
+                                                                   "steps_per_unit_strain", "solves_per_step",
+                                                                   "cg_iterations_per_solve", "peak_rss_mb")}
+            med[variant] = m
+        for variant, m in med.items():
+            ratio = med["euler"]["cpu_s_per_unit_strain"] / m["cpu_s_per_unit_strain"] if "euler" in med else None
+            summary.append({"case": case, "variant": variant, **m, "euler_over_this_cpu": ratio})
+            print(f"| {case} | {variant} | {m['cpu_s_per_unit_strain']:.2f} | {m['s_per_unit_strain']:.2f} | "
+                  f"{m['steps_per_unit_strain']:.0f} | {m['solves_per_step']:.2f} | "
+                  f"{m['cg_iterations_per_solve']:.1f} | "
+                  f"{'' if ratio is None else f'{ratio:.2f}x'} | {m['peak_rss_mb']:.0f} |")
+    return {"settings": {"strain": args.cost_strain, "repeats": args.repeats, "variants": args.variants,
+                         "critical_load": args.critical_load}, "runs": rows, "summary": summary}
+
+
 # --------------------------------------------------------------------------- LF_DEM's case
 LFDEM_PARAMS = """\
 /* LF_DEM's case for benchmarks/bench_ss_scheme.py: its defaults, mu 0.5, matched to rheodem's model */
@@ -580,7 +680,7 @@ def lfdem(args) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--part", choices=("schemes", "lfdem"), default="schemes")
+    ap.add_argument("--part", choices=("schemes", "cost", "lfdem"), default="schemes")
     ap.add_argument("--strain", type=float, default=4.0, help="strain of each run")
     ap.add_argument("--discard", type=float, default=1.0, help="strain discarded as the start-up transient")
     ap.add_argument("--early", type=float, default=1.0, help="strain of the early-deviation window")
@@ -611,7 +711,11 @@ def main() -> None:
     ap.add_argument("--rheodem-repeats", type=int, default=3, help="lfdem: rheodem runs of each scheme")
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/rheodem-bench-ss"))
     ap.add_argument("--out", type=Path, default=HERE / "results" / "ss_scheme.json")
+    ap.add_argument("--cost-strain", type=float, default=0.5, help="cost: strain of each timed run")
+    ap.add_argument("--repeats", type=int, default=3, help="cost: runs of each variant (medians)")
     ap.add_argument("--one", nargs=2, metavar=("CASE", "VARIANT"), help=argparse.SUPPRESS)
+    ap.add_argument("--cost-one", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--cost-conf", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--lfdem-one", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:  # worker: one run, JSON on stdout
@@ -620,8 +724,11 @@ def main() -> None:
     if args.lfdem_one:
         print(json.dumps(_rheodem_lfdem_one(args)))
         return
+    if args.cost_one:
+        print(json.dumps(_cost_one(args)))
+        return
     args.workdir.mkdir(parents=True, exist_ok=True)
-    part = {"schemes": schemes, "lfdem": lfdem}[args.part](args)
+    part = {"schemes": schemes, "cost": cost, "lfdem": lfdem}[args.part](args)
     doc = json.loads(args.out.read_text()) if args.out.is_file() else {"benchmark": "ss_scheme", "parts": {}}
     doc["parts"][args.part] = {"machine": os.uname().nodename, "numba_threads": os.environ["NUMBA_NUM_THREADS"],
                                "date": time.strftime("%Y-%m-%d %H:%M"), "load_average": os.getloadavg(), **part}
