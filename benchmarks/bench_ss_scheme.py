@@ -189,6 +189,14 @@ def row_from_dir(case: str, variant: str, args, out: Path) -> dict:
 
     meta = json.loads((out / "run.json").read_text())
     integ = meta["integrator"]
+    if meta.get("status") != "finished":  # --partial: a run stopped part-way (its statistics only)
+        row = _analyse(case, variant, args, out, {
+            "work": {k: float("nan") for k in ("steps", "solves", "cg_iterations", "rejected_steps",
+                                              "cutoff_crossings")},
+            "wall_s": float("nan"), "wall_process_s": float("nan"), "cpu_s": None, "strain_timed": meta_strain(out),
+            "scheme": integ["scheme"], "n": meta["system"]["n_particles"], "phi": meta["system"]["volume_fraction"]})
+        row.update(partial=True, timing=None, peak_rss_mb=None, load_average_at_end=None)
+        return row
     wall = (datetime.fromisoformat(meta["finished"]) - datetime.fromisoformat(meta["started"])).total_seconds()
     work = {k: float(integ[k]) for k in ("steps", "solves", "cg_iterations", "rejected_steps", "cutoff_crossings")}
     r = {"work": work, "wall_s": wall, "wall_process_s": wall, "cpu_s": None, "strain_timed": meta_strain(out),
@@ -266,11 +274,11 @@ def _early_deviation(run: dict, ref: dict, upto: float | None = None) -> float |
 
 
 def _reference_of(by: dict, case: str) -> dict | None:
-    """The case's reference run: the tightest variant it has (``tighter``, else ``tight``)."""
-    for name in (REFERENCE, "tight"):
-        if (case, name) in by:
-            return by[(case, name)]
-    return None
+    """The case's reference run: the tightest variant it has run to the end (``tighter``, else
+    ``tight``), else the tightest one stopped part-way (``--partial``)."""
+    have = [by[(case, name)] for name in (REFERENCE, "tight") if (case, name) in by]
+    whole = [r for r in have if not r.get("partial")]
+    return (whole or have or [None])[0]
 
 
 def schemes(args) -> dict:
@@ -284,11 +292,13 @@ def schemes(args) -> dict:
         for variant in args.variants:
             done = [Path(d) / f"{case}-{variant}-{args.n}" for d in args.from_dirs]
             done = [d for d in done if (d / "run.json").is_file()
-                    and json.loads((d / "run.json").read_text()).get("status") == "finished"]
+                    and (args.partial or json.loads((d / "run.json").read_text()).get("status") == "finished")]
             if done:
                 res = row_from_dir(case, variant, args, done[0])
                 results = [r for r in results if (r["case"], r["variant"]) != (case, variant)] + [res]
                 print(f"{case:9s} {variant:12s} from {done[0]}", flush=True)
+                continue
+            if args.collect_only:
                 continue
             cmd = [sys.executable, __file__, "--one", case, variant, "--strain", str(args.strain), "--discard",
                    str(args.discard), "--early", str(args.early), "--n", str(args.n), "--critical-load",
@@ -325,12 +335,13 @@ def schemes(args) -> dict:
             "z": {"diff": r["z"] - ref["z"], "err": comb(r["z_err"], ref["z_err"])},
             **{k: {"diff": r["budget"][k]["value"] - ref["budget"][k]["value"],
                    "err": comb(r["budget"][k]["err"], ref["budget"][k]["err"])} for k in r["budget"]}}
-        r["within_2_sigma_of_reference"] = all(abs(v["diff"]) <= 2 * v["err"] for k, v in r["vs_reference"].items()
-                                               if k in ("eta_r", "z", "hydrodynamic", "contact", "repulsion"))
+        checked = [abs(v["diff"]) <= 2 * v["err"] for k, v in r["vs_reference"].items()
+                   if k in ("eta_r", "z", "hydrodynamic", "contact", "repulsion")]
+        r["within_2_sigma_of_reference"] = None if r.get("partial") else all(checked)
         r["cost_vs_reference"] = ref["s_per_unit_strain"] / r["s_per_unit_strain"]
     for r in results:
         eu = by.get((r["case"], "euler"))
-        if eu is not None and r is not eu:
+        if eu is not None and r is not eu and not r.get("partial"):
             r["speedup_vs_euler"] = eu["s_per_unit_strain"] / r["s_per_unit_strain"]
             if r.get("cpu_s_per_unit_strain") and eu.get("cpu_s_per_unit_strain"):
                 r["cpu_speedup_vs_euler"] = eu["cpu_s_per_unit_strain"] / r["cpu_s_per_unit_strain"]
@@ -693,6 +704,9 @@ def main() -> None:
                     choices=list(VARIANTS))
     ap.add_argument("--from-dirs", nargs="*", default=[], type=Path,
                     help="work directories whose finished runs of the requested cases are read, not run again")
+    ap.add_argument("--collect-only", action="store_true", help="run nothing: only --from-dirs and --merge rows")
+    ap.add_argument("--partial", action="store_true",
+                    help="--from-dirs also takes runs stopped part-way (statistics over the strain they reached)")
     ap.add_argument("--merge", nargs="*", default=[], type=Path,
                     help="JSON files of earlier calls whose rows join the table (this call's runs replace theirs)")
     ap.add_argument("--lfdem", default="/tmp/lfdem/LF_DEM/LF_DEM", help="lfdem: the LF_DEM binary")
