@@ -29,9 +29,9 @@ def _small(kind: str) -> dict:
         base["flow"] = {"type": "steady", "shear_rate": 0.01, "strain": 0.004}
         base["integrator"] = {"type": "inertial", "dt": 2e-4}
         base["output"].update(stress_samples_per_unit_strain=25000, frames_per_unit_strain=1000)
-    elif kind == "euler":
+    elif kind in ("euler", "heun_events_ss"):
         base["flow"] = {"type": "steady", "shear_rate": 0.01, "strain": 0.05}
-        base["integrator"] = {"type": "overdamped", "scheme": "euler"}
+        base["integrator"] = {"type": "overdamped", "scheme": "euler" if kind == "euler" else "heun_events"}
         base["output"].update(stress_samples_per_unit_strain=400, frames_per_unit_strain=40)
     else:
         base["flow"] = {"type": "oscillatory", "strain_amplitude": 0.1, "angular_frequency": 1.0, "cycles": 2}
@@ -46,7 +46,7 @@ def _frames(path: Path) -> list[tuple[int, float, np.ndarray]]:
                  np.array(fr.log["particles/position64"])) for fr in f]
 
 
-@pytest.mark.parametrize("kind", ["inertial", "euler", "heun", "heun_events"])
+@pytest.mark.parametrize("kind", ["inertial", "euler", "heun", "heun_events", "heun_events_ss"])
 def test_driver_contract_restart_samples_frames(tmp_path, kind):
     cfg = _small(kind)
     whole = Simulation(cfg, tmp_path / "whole", quiet=True)
@@ -229,8 +229,10 @@ def test_window_below_the_drift_test_minimum_is_refused():
 def test_scheme_defaults_are_resolved_and_recorded():
     os_cfg = resolve_config({"flow": {"type": "oscillatory", "strain_amplitude": 0.1, "angular_frequency": 1.0}})
     ss_cfg = resolve_config({"flow": {"type": "steady", "shear_rate": 0.01}})
-    assert os_cfg["integrator"]["scheme"] == "heun_events" and ss_cfg["integrator"]["scheme"] == "euler"
-    assert os_cfg["integrator"]["cg_tolerance"] == 1e-4 and ss_cfg["integrator"]["cg_tolerance"] == 1e-6
+    assert os_cfg["integrator"]["scheme"] == "heun_events" and ss_cfg["integrator"]["scheme"] == "heun_events"
+    assert os_cfg["integrator"]["cg_tolerance"] == 1e-4 and ss_cfg["integrator"]["cg_tolerance"] == 1e-4
+    stress_cfg = resolve_config({"flow": {"type": "stress", "shear_stress": 0.1}})
+    assert stress_cfg["integrator"]["scheme"] == "euler" and stress_cfg["integrator"]["cg_tolerance"] == 1e-6
     heun = resolve_config({"flow": {"type": "oscillatory", "strain_amplitude": 0.1, "angular_frequency": 1.0},
                            "integrator": {"scheme": "heun"}})
     assert heun["integrator"]["max_strain_step"] == 5e-3 and heun["integrator"]["cg_tolerance"] == 1e-6

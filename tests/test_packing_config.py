@@ -107,9 +107,10 @@ def test_integrator_type_default_and_inference():
     from rheodem.config import SCHEMA
 
     cfg = resolve_config({})
-    # the scheme defaults to "auto", resolved (and recorded) by the flow: Euler in steady shear
+    # the scheme defaults to "auto", resolved (and recorded) by the flow: heun_events in
+    # (overdamped) steady shear
     assert SCHEMA["integrator"]["scheme"].default == "auto"
-    assert cfg["integrator"]["type"] == "overdamped" and cfg["integrator"]["scheme"] == "euler"
+    assert cfg["integrator"]["type"] == "overdamped" and cfg["integrator"]["scheme"] == "heun_events"
     # the inertial scheme's parameters without a type mean the inertial scheme
     assert resolve_config({"integrator": {"dt": 2e-4, "density": 1.0}})["integrator"]["type"] == "inertial"
     assert resolve_config({"integrator": {"dt": 1e-2, "adaptive": False}})["integrator"]["type"] == "overdamped"

@@ -162,7 +162,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                        "located and corrected, and local error control), \"heun\" (predictor-"
                                        "corrector with displacement-bounded steps, two solves, second order), "
                                        "\"euler\" (one solve, first order) or \"auto\" (heun_events in oscillatory "
-                                       "shear, euler in steady shear)",
+                                       "and steady shear, euler under imposed stress and in reversal and "
+                                       "sequence flows)",
                         choices=("auto", "heun_events", "heun", "euler")),
         "error_tolerance": Field("float", 1.0e-4, "heun_events: largest local error of a step, on the "
                                                   "non-affine displacement [a_min]", 0.0, 1.0, lo_open=True),
@@ -509,12 +510,27 @@ def _check_threads(threads: int | None) -> None:
                           f"Python to allow more), got {threads}")
 
 
+#: Flows whose ``scheme = "auto"`` is ``"heun_events"`` (overdamped; validated against tight
+#: references: oscillatory by benchmarks/bench_cycle.py, steady by benchmarks/bench_ss_scheme.py).
+#: Imposed stress, reversal and sequence flows run ``"euler"``.
+AUTO_HEUN_EVENTS_FLOWS = ("oscillatory", "steady")
+
+
+def auto_scheme(kind: str, integrator_type: str = "overdamped") -> str:
+    """What ``[integrator] scheme = "auto"`` resolves to for a flow type: ``"heun_events"`` in
+    oscillatory and (overdamped) steady shear, ``"euler"`` otherwise. An inertial steady run
+    keeps ``"euler"`` recorded, as before (the inertial integrator reads no scheme)."""
+    if kind == "oscillatory" or (kind in AUTO_HEUN_EVENTS_FLOWS and integrator_type == "overdamped"):
+        return "heun_events"
+    return "euler"
+
+
 def _resolve_scheme(cfg: dict[str, Any]) -> None:
     """Resolve ``scheme = "auto"`` and the scheme's default strain step (recorded as used)."""
     integ = cfg["integrator"]
     kind = cfg["flow"]["type"]
     if integ["scheme"] == "auto":
-        integ["scheme"] = "heun_events" if kind == "oscillatory" else "euler"
+        integ["scheme"] = auto_scheme(kind, integ["type"])
     if kind in PROTOCOL_FLOWS and integ["type"] == "overdamped":
         if integ["scheme"] == "heun_events":
             raise ConfigError(f'[integrator] scheme: "heun_events" follows steady and oscillatory shear only; a '
