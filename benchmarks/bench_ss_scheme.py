@@ -1,6 +1,6 @@
 """Steady shear: the position update schemes against a tight reference, side by side.
 
-Two parts (``--part``, default ``schemes``):
+Three parts (``--part``, default ``schemes``):
 
 - ``schemes``: frictional (mu_c = 0.5) bidisperse suspensions from the paper's seed files (N = 500,
   radius ratio 1.4, phi = 0.40 and 0.50), steady shear at gamma_dot = 0.01, k_n = 10^4 (the
@@ -16,11 +16,14 @@ Two parts (``--part``, default ``schemes``):
   - ``tight`` / ``tighter``: ``heun_events`` with every step bound halved / quartered
     (max_strain_step 1.25e-3 / 6.25e-4, gap_tolerance 5e-3 / 2.5e-3, and error_tolerance 2.5e-5 /
     6.25e-6, a quarter / a sixteenth as the local error estimate is of order h^2) and the solves
-    tighter (cg_tolerance 1e-5 / 1e-6). ``tighter`` is the reference: a second-order scheme with the
-    cutoff crossings corrected converges much faster with its tolerance than Euler with its
-    step (an Euler run 10x tighter than the default costs 10x the default Euler run), and
-    ``tight`` vs ``tighter`` shows the reference is converged (same eta_r, budget and Z within
-    the errors, and a smaller early-strain deviation than the defaults');
+    tighter (cg_tolerance 1e-5 / 1e-6). ``tight`` is the reference (run over ``--strain``):
+    heun_events is second order between the cutoff crossings it corrects, so halving its bounds
+    buys more accuracy per cost than Euler's first-order steps (an Euler run 4x tighter than its
+    default costs 4x); ``tighter`` runs over the first ``--check-strain`` only and shows that the
+    reference is converged: its deviation from ``tight`` there is smaller than the defaults' (the
+    runs from one state track each other over that strain, then decorrelate, so longer runs
+    compare only statistically; with ``--check-strain 0`` it runs the whole strain and becomes
+    the reference);
   - ``euler_fine`` (not in the default list): Euler with max_displacement 2.5e-4, an
     independent, first-order check of the reference.
 
@@ -29,13 +32,21 @@ Two parts (``--part``, default ``schemes``):
   at strain >= ``--discard``, the stress budget by origin (the stress.csv columns sxy_stokes,
   sxy_lubrication, sxy_contact_normal + sxy_contact_tangential, sxy_repulsion, each / gamma_dot,
   with block errors), the contact number Z = 2 n_contacts / N and the frictional one
-  2 n_frictional / N, the early-strain deviation from the reference (RMS of eta_r(strain) -
-  eta_r,ref(strain) over strain (0, ``--early``], where the runs start from the same state and are
-  still close: a deterministic measure of the step error before the dynamics decorrelate), steps,
+  2 n_frictional / N, the deviation from the reference over the first strain (RMS of eta_r(strain)
+  - eta_r,ref(strain) over strain (0, 0.25] and (0, ``--early``], relative to eta_r,ref: the runs
+  start from one state and still track each other there, a deterministic measure of the step
+  error before the dynamics decorrelate), whether eta_r, Z and the hydrodynamic, contact and
+  repulsion parts are within two combined block errors of the reference's, steps,
   steps per unit strain, solves per step, CG iterations per solve, rejected steps, wall time of
   the strain (compilation and start-up excluded: from the first progress report after the t = 0
-  solve to the end), ms per step, s per unit strain, peak RSS. Each run is its own process;
+  solve to the end), ms per step, s and CPU s per unit strain (CPU time: a load-independent cost
+  on a shared machine), peak RSS. Each run is its own process;
   variants alternate within a case, so they see the same machine load.
+
+- ``cost``: the cost in the steady state, load-independent: per case, the last frame of its
+  ``euler`` run in ``--from-dirs`` (a whole strain, no Lees–Edwards offset) is the start of short
+  runs (``--cost-strain``, 0.5) of each variant, alternating, ``--repeats`` times; CPU and wall
+  seconds per unit strain, steps, solves, CG iterations (medians), and euler / variant in CPU time.
 
 - ``lfdem``: LF_DEM's own case side by side (``--lfdem PATH`` to a binary built from its public
   repository; never part of rheodem, and this part only is needing it): the paper's bidisperse file
@@ -55,8 +66,9 @@ Two parts (``--part``, default ``schemes``):
 
 Prints a table per part and writes ``benchmarks/results/ss_scheme.json`` (each part its own key).
 
-    python benchmarks/bench_ss_scheme.py                                   # 4 cases x 4 variants, strain 4 (~40 min)
-    python benchmarks/bench_ss_scheme.py --strain 20 --discard 2           # longer: smaller errors
+    python benchmarks/bench_ss_scheme.py                          # 4 cases, strain 3 (tighter: 1), ~20 CPU min
+    python benchmarks/bench_ss_scheme.py --strain 20 --discard 2  # longer: smaller errors
+    python benchmarks/bench_ss_scheme.py --part cost --from-dirs /tmp/rheodem-bench-ss   # CPU s/strain, steady state
     python benchmarks/bench_ss_scheme.py --cases 0.40-rep --variants euler heun_events --n 2000
     python benchmarks/bench_ss_scheme.py --part lfdem --lfdem /tmp/lfdem/LF_DEM/LF_DEM
 
@@ -300,7 +312,9 @@ def schemes(args) -> dict:
                 continue
             if args.collect_only:
                 continue
-            cmd = [sys.executable, __file__, "--one", case, variant, "--strain", str(args.strain), "--discard",
+            check = variant == REFERENCE and args.check_strain > 0  # the reference's convergence check
+            strain = args.check_strain if check else args.strain
+            cmd = [sys.executable, __file__, "--one", case, variant, "--strain", str(strain), "--discard",
                    str(args.discard), "--early", str(args.early), "--n", str(args.n), "--critical-load",
                    str(args.critical_load), "--workdir", str(args.workdir)]
             proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -308,6 +322,8 @@ def schemes(args) -> dict:
                 print(proc.stderr[-3000:], file=sys.stderr)
                 raise SystemExit(f"{case} {variant} failed")
             res = json.loads(proc.stdout.strip().splitlines()[-1])
+            if check:
+                res["partial"] = True
             results = [r for r in results if (r["case"], r["variant"]) != (case, variant)] + [res]
             print(f"{case:9s} {variant:12s} N={res['n_particles']} strain {res['strain']:g}: eta_r "
                   f"{res['eta_r']:.3f} ± {res['eta_r_err']:.3f}, Z {res['z']:.3f}, {res['steps_per_unit_strain']:.0f} "
@@ -692,7 +708,10 @@ def lfdem(args) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--part", choices=("schemes", "cost", "lfdem"), default="schemes")
-    ap.add_argument("--strain", type=float, default=4.0, help="strain of each run")
+    ap.add_argument("--strain", type=float, default=3.0, help="strain of each run")
+    ap.add_argument("--check-strain", type=float, default=1.0,
+                    help="strain of the tighter run (0: the full --strain): it checks that the tight reference is "
+                         "converged by its deviation over the first strain, where the runs still track each other")
     ap.add_argument("--discard", type=float, default=1.0, help="strain discarded as the start-up transient")
     ap.add_argument("--early", type=float, default=1.0, help="strain of the early-deviation window")
     ap.add_argument("--run-dirs", nargs="*", default=[], type=Path,
