@@ -446,6 +446,8 @@ def cost(args) -> dict:
     import numpy as np
 
     rows = []
+    for path in args.merge:  # runs of earlier calls (other cases)
+        rows += json.loads(Path(path).read_text())["parts"]["cost"]["runs"]
     work = Path(args.workdir)
     for case in args.cases:
         src = next((Path(d) / f"{case}-euler-500" for d in args.from_dirs
@@ -476,7 +478,7 @@ def cost(args) -> dict:
     print("| case | variant | CPU s/strain | wall s/strain | steps/strain | solves/step | CG it/solve | "
           "euler / this (CPU) | peak RSS MB |")
     print("| --- " * 9 + "|")
-    for case in args.cases:
+    for case in [c for c in CASES if any(r["case"] == c for r in rows)]:
         med = {}
         for variant in args.variants:
             rs = [r for r in rows if r["case"] == case and r["variant"] == variant]
