@@ -335,6 +335,7 @@ def schemes(args) -> dict:
     by = {(r["case"], r["variant"]): r for r in results}
     for r in results:
         _reload_early(r, args.run_dirs + [args.workdir], args.early)
+    for r in results:
         for key in ("early_rms_deviation_from_reference", "early_rms_deviation_from_reference_0.25", "vs_reference",
                     "within_2_sigma_of_reference",
                     "cost_vs_reference", "speedup_vs_euler", "cpu_speedup_vs_euler"):
@@ -473,8 +474,10 @@ def cost(args) -> dict:
                       f"{row['solves_per_step']:.2f} solves/step, {row['cg_iterations_per_solve']:.1f} CG it/solve",
                       flush=True)
     summary = []
-    print(f"\ncost from the steady state (last frame of the euler run), strain {args.cost_strain:g}, medians of "
-          f"{args.repeats}")
+    strains = [r["strain"] for r in rows] or [0.0]
+    reps = sorted({sum(1 for x in rows if (x["case"], x["variant"]) == (r["case"], r["variant"])) for r in rows})
+    print(f"\ncost from the steady state (last frame of the euler run), timed strain "
+          f"{min(strains):.3g}-{max(strains):.3g} (from the first progress report), medians of {reps} runs")
     print("| case | variant | CPU s/strain | wall s/strain | steps/strain | solves/step | CG it/solve | "
           "euler / this (CPU) | peak RSS MB |")
     print("| --- " * 9 + "|")
