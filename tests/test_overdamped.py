@@ -177,7 +177,8 @@ def test_overdamped_restart_equals_uninterrupted(tmp_path):
     cfg = _od_config(contact={"friction": 0.5}, repulsion={"sr": 0.1})
     a = Simulation(cfg, tmp_path / "a", quiet=True).run()
     part = Simulation(cfg, tmp_path / "b", quiet=True)
-    part.run(stop_at_step=37)
+    # half-way (the steady-shear default, heun_events, takes ~20 steps here; Euler took ~75)
+    part.run(stop_at_step=max(a.step // 2, 1))
     assert json.loads((tmp_path / "b" / "run.json").read_text())["status"] == "stopped"
     b = Simulation(cfg, tmp_path / "b", quiet=True).run(resume=True)
     assert np.array_equal(a.position, b.position)
