@@ -364,8 +364,9 @@ def schemes(args) -> dict:
                 r["cpu_speedup_vs_euler"] = eu["cpu_s_per_unit_strain"] / r["cpu_s_per_unit_strain"]
     print()
     print(f"gamma_dot = {RATE}, mu_c = 0.5, k_n = 1e4, F_CL (clm) = {args.critical_load:g}; eta_r over strain >= "
-          f"{args.discard:g}; reference: {REFERENCE} (else tight), 'vs ref': eta_r, Z and the budget by origin "
-          f"within 2 combined errors")
+          f"{args.discard:g} (each row: its strain window); reference: tight ({REFERENCE} when run to the end; "
+          f"else it checks tight over the first strain); 'vs ref': eta_r, Z and the budget by origin within 2 "
+          f"combined errors")
     print("| case | N | phi | variant | strain window | eta_r | hydro | contact | repulsion | Z "
           "| dev. from ref (0-0.25, 0-early) | steps/strain "
           "| solves/step | CG it/solve | ms/step | s/strain | CPU s/strain | euler/this (wall, CPU) | peak RSS MB "
@@ -434,7 +435,8 @@ def _cost_one(args) -> dict:
     w = r["work"]
     return {"case": case, "variant": variant, "scheme": r["scheme"], "strain": r["strain_timed"],
             "cpu_s_per_unit_strain": r["cpu_s"] / r["strain_timed"],
-            "s_per_unit_strain": r["wall_s"] / r["strain_timed"], "steps_per_unit_strain": w["steps"] / r["strain_timed"],
+            "s_per_unit_strain": r["wall_s"] / r["strain_timed"],
+            "steps_per_unit_strain": w["steps"] / r["strain_timed"],
             "solves_per_step": w["solves"] / max(w["steps"], 1),
             "cg_iterations_per_solve": w["cg_iterations"] / max(w["solves"], 1), "rejected_steps": w["rejected_steps"],
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
