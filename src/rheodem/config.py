@@ -162,8 +162,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                        "located and corrected, and local error control), \"heun\" (predictor-"
                                        "corrector with displacement-bounded steps, two solves, second order), "
                                        "\"euler\" (one solve, first order) or \"auto\" (heun_events in oscillatory "
-                                       "shear and under imposed stress, euler in steady shear); under imposed "
-                                       "stress heun_events or euler (the rate solved at every stage)",
+                                       "and steady shear and under imposed stress, euler in rate-controlled "
+                                       "reversal and sequence flows); under imposed stress heun_events or euler "
+                                       "(the rate solved at every stage)",
                         choices=("auto", "heun_events", "heun", "euler")),
         "error_tolerance": Field("float", 1.0e-4, "heun_events: largest local error of a step, on the "
                                                   "non-affine displacement [a_min]", 0.0, 1.0, lo_open=True),
@@ -518,14 +519,29 @@ def _imposes_stress(flow: dict[str, Any]) -> bool:
         flow["type"] == "sequence" and any(s["shear_stress"] is not None for s in flow["segments"]))
 
 
+#: Flows whose ``scheme = "auto"`` is ``"heun_events"`` (overdamped; validated against tight
+#: references: oscillatory by benchmarks/bench_cycle.py, steady by benchmarks/bench_ss_scheme.py;
+#: imposed stress, in any flow, by benchmarks/bench_stress_scheme.py). Rate-controlled reversal
+#: and sequence flows run ``"euler"``.
+AUTO_HEUN_EVENTS_FLOWS = ("oscillatory", "steady")
+
+
+def auto_scheme(kind: str, integrator_type: str = "overdamped", imposes_stress: bool = False) -> str:
+    """What ``[integrator] scheme = "auto"`` resolves to: ``"heun_events"`` in oscillatory shear,
+    in overdamped steady shear and under an imposed stress (``imposes_stress``: a stress flow,
+    or a reversal or sequence with a stress segment), ``"euler"`` otherwise. An inertial steady
+    run keeps ``"euler"`` recorded, as before (the inertial integrator reads no scheme)."""
+    if kind == "oscillatory" or (integrator_type == "overdamped" and (kind in AUTO_HEUN_EVENTS_FLOWS or imposes_stress)):
+        return "heun_events"
+    return "euler"
+
+
 def _resolve_scheme(cfg: dict[str, Any]) -> None:
     """Resolve ``scheme = "auto"`` and the scheme's default strain step (recorded as used)."""
     integ = cfg["integrator"]
-    if integ["scheme"] == "auto" and _imposes_stress(cfg["flow"]):  # (benchmarks/bench_stress_scheme.py)
-        integ["scheme"] = "heun_events"
     kind = cfg["flow"]["type"]
     if integ["scheme"] == "auto":
-        integ["scheme"] = "heun_events" if kind == "oscillatory" else "euler"
+        integ["scheme"] = auto_scheme(kind, integ["type"], _imposes_stress(cfg["flow"]))
     if kind in PROTOCOL_FLOWS and integ["type"] == "overdamped":
         stress = _imposes_stress(cfg["flow"])
         if stress and integ["scheme"] == "heun":

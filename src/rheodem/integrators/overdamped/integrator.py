@@ -4,10 +4,12 @@ every solve, one of three position updates (``[integrator] scheme``):
 - ``"heun_events"`` (:mod:`.events`): Heun's predictor–corrector with the set of
   interacting pairs held fixed over each step, the crossings of the interaction cutoffs
   located inside the step and corrected, and the step set by an embedded local-error
-  estimate; the default in oscillatory shear and under imposed shear stress (the rate solved
-  at both stages, LF_DEM's two-solve decomposition; segments and strain clocks as below);
-- ``"heun"``, ``"euler"`` (:mod:`.heun`): rheodem 0.1's displacement-bounded steps; Euler
-  also under imposed shear stress (the rate solved at every step, :mod:`.heun`).
+  estimate; the default in oscillatory and steady shear and under imposed shear stress (the
+  rate solved at both stages, LF_DEM's two-solve decomposition; segments and strain clocks as
+  below);
+- ``"heun"``, ``"euler"`` (:mod:`.heun`): rheodem 0.1's displacement-bounded steps; Euler is
+  the default in rate-controlled reversal and sequence flows, and runs imposed shear stress
+  too (the rate solved at every step, :mod:`.heun`).
 
 Stress, reversal and sequence flows run segment by segment (:mod:`rheodem.protocol.schedule`): the
 driver enters each segment (:meth:`OverdampedIntegrator.begin_segment`) where the previous one
