@@ -232,7 +232,9 @@ def test_scheme_defaults_are_resolved_and_recorded():
     assert os_cfg["integrator"]["scheme"] == "heun_events" and ss_cfg["integrator"]["scheme"] == "heun_events"
     assert os_cfg["integrator"]["cg_tolerance"] == 1e-4 and ss_cfg["integrator"]["cg_tolerance"] == 1e-4
     stress_cfg = resolve_config({"flow": {"type": "stress", "shear_stress": 0.1}})
-    assert stress_cfg["integrator"]["scheme"] == "euler" and stress_cfg["integrator"]["cg_tolerance"] == 1e-6
+    assert stress_cfg["integrator"]["scheme"] == "heun_events" and stress_cfg["integrator"]["cg_tolerance"] == 1e-4
+    rev_cfg = resolve_config({"flow": {"type": "reversal", "shear_rate": 0.01, "pre_strain": 1.0, "strain": 1.0}})
+    assert rev_cfg["integrator"]["scheme"] == "euler" and rev_cfg["integrator"]["cg_tolerance"] == 1e-6
     heun = resolve_config({"flow": {"type": "oscillatory", "strain_amplitude": 0.1, "angular_frequency": 1.0},
                            "integrator": {"scheme": "heun"}})
     assert heun["integrator"]["max_strain_step"] == 5e-3 and heun["integrator"]["cg_tolerance"] == 1e-6

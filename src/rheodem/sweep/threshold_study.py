@@ -65,7 +65,9 @@ class ThresholdCase:
 
 def threshold_cases(rows: list[dict[str, Any]], cycles, window: int = 10, d_min: float = D_MIN) -> list[ThresholdCase]:
     """The OS cases of ``rows`` that have an activity record, with their state and relaxation
-    (running cases too: their whole cycles are valid, and they are relaxing unless steady)."""
+    (running cases too: their whole cycles are valid, and they are relaxing unless steady;
+    a run not finished with fewer than ``window`` whole cycles is left out: every run from a
+    random packing starts diffusive, so its first cycles say nothing of its state)."""
     by_row = {r.get("case"): r for r in rows}
     out: list[ThresholdCase] = []
     for case, idx in cycles.by_case().items():
@@ -102,7 +104,7 @@ def threshold_cases(rows: list[dict[str, Any]], cycles, window: int = 10, d_min:
         if my is None:
             continue
         ok &= np.isfinite(my)
-        if not ok.any():
+        if not ok.any() or (status != "finished" and int(ok.sum()) < window):
             continue
         rel = activity_relaxation(n[ok], my[ok], reason, f[ok], window=window, d_min=d_min)
         phi = row.get("volume_fraction")
