@@ -406,3 +406,15 @@ def test_as_recorded_accepts_only_added_keys_at_their_defaults():
     other = json.loads(json.dumps(old))
     other["flow"]["shear_rate"] = 0.02
     assert as_recorded(cur, other) != other
+
+
+def test_as_recorded_accepts_a_section_added_at_its_defaults():
+    from rheodem.config import as_recorded, resolve_config
+
+    cur = resolve_config({"flow": {"type": "steady", "shear_rate": 0.01, "strain": 1.0}})
+    old = json.loads(json.dumps(cur))
+    del old["neighbors"]  # as if [neighbors] had come later, every key at its default
+    assert as_recorded(cur, old) == old
+    changed = resolve_config({"flow": {"type": "steady", "shear_rate": 0.01, "strain": 1.0},
+                              "neighbors": {"skin": 0.5}})
+    assert as_recorded(changed, old) is None

@@ -574,12 +574,15 @@ def as_recorded(current: dict[str, Any], recorded: dict[str, Any]) -> dict[str, 
     out: dict[str, Any] = {}
     for section, table in current.items():
         old = recorded.get(section)
-        if not isinstance(table, dict) or not isinstance(old, dict):
-            if section in recorded:
-                out[section] = table
-            elif SCHEMA.get(section) is None or table:
+        if not isinstance(table, dict):
+            if section not in recorded:
                 return None
+            out[section] = table
             continue
+        if section not in recorded:
+            old = {}  # a section added since: every key of it must be at its default
+        elif not isinstance(old, dict):
+            return None
         fields = SCHEMA.get(section, {})
         kept = {}
         for key, value in table.items():
@@ -589,7 +592,8 @@ def as_recorded(current: dict[str, Any], recorded: dict[str, Any]) -> dict[str, 
             field = fields.get(key)
             if field is None or field.default is REQUIRED or field.default != value:
                 return None
-        out[section] = kept
+        if section in recorded:
+            out[section] = kept
     return out
 
 
