@@ -6,12 +6,33 @@ run (issue: "Above the reversibility threshold").
         examples/threshold/threshold_none_long --adhesive examples/threshold/adhesive_long \
         --out examples/threshold/results
 
-Reads the sweep directories (``rheodem collect`` is run on them, caches used; running cases
-count with their whole cycles, as still relaxing unless they are steady; a run of a later
-directory supersedes one of the same kind, amplitude and packing from an earlier one once it
-has run at least as many cycles: the long-window runs of the bracket), the relaxation
-law's table (``examples/paper/results/law_cases.csv``) and the quick study's adhesive OS
-table for the phase map, and writes to ``--out``:
+(the directories shown are the defaults). Reads the sweep directories that exist
+(``rheodem collect`` is run on them, caches used; running cases count with their whole
+cycles, as still relaxing unless they are steady; a run of a later directory supersedes one of
+the same kind, amplitude and packing from an earlier one once it has run at least as many
+cycles: the long-window runs of the bracket), the relaxation law's table
+(``examples/paper/results/law_cases.csv``) and the quick study's adhesive OS table for the
+phase map, and writes to ``--out``.
+
+The tables in ``--out`` are the study's record: before anything is written the record in
+``--archive`` (default: ``--out`` itself; ``--no-archive``: none) is read, and what it holds
+and the sweep directories do not is carried forward:
+
+- the runs (``threshold_cases.csv`` + ``threshold_cycles.csv``, rebuilt by
+  :func:`rheodem.sweep.threshold_study.archived_cases`, their costs by ``archived_costs``): a
+  live run with the same case hash replaces the archived one once it has at least as many
+  cycles (else the archived one stays, and the printout says so); the other archived runs take
+  part in the supersession above as the earliest directory. Costs and CPU-hours are the live
+  ones of live runs and the archived ones of archived runs; ``threshold.json`` lists the runs
+  whose raw data is not present in ``archived_runs``;
+- without the adhesive long-run directory: its runs from ``adhesive_long_cycles.csv``, their
+  saturation verdicts recomputed (Sr_attr, A and status from the archived ``threshold.json``);
+- the steady-state Fig. 2: per kind and flow without a live point, the archived points and
+  fits (``fig11_steady_viscosity.png`` is redrawn only when a live point is on it); the phase
+  map keeps the steady-state OS runs' points (stored in ``threshold.json`` since; a record
+  written before that keeps their states as counts, which are carried and not drawn).
+
+Written to ``--out``:
 
 - ``threshold_cases.csv``: one row per run: kind, Sr_repl, gamma0, packing, how it stopped,
   cycles, state (absorbing / quiet / relaxing / active), tau of D_yy (censored: a lower bound),
@@ -22,7 +43,8 @@ table for the phase map, and writes to ``--out``:
 - ``adhesive_long_cycles.csv``: the same for the adhesive long runs, every cycle;
 - ``threshold.json``: gamma_c per kind (bracket, share-of-packings crossing, onset fit with
   its interval, relaxation exponents), the per-amplitude ensembles, the cost per cycle
-  against gamma0, the adhesive long runs' saturation verdicts, the phase-map points;
+  against gamma0, the adhesive long runs' saturation verdicts, the phase-map counts, the
+  superseded and archived runs;
 - ``fig8_threshold.png``, ``fig9_phase_map.png``, ``fig10_adhesive_long.png``, and with
   ``--steady`` the steady-state Fig. 2 (``fig11_steady_viscosity.png``, its points and fits in
   ``threshold.json``),
@@ -36,6 +58,7 @@ import argparse
 import csv
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -48,12 +71,16 @@ from rheodem.figures.threshold import figure_phase_map, figure_steady_viscosity,
 from rheodem.sweep.collect import collect_tables
 from rheodem.sweep.series import load_tables
 from rheodem.sweep.tables import CycleTable
-from rheodem.sweep.threshold_study import (amplitude_table, estimate_threshold, phase_points, steady_fits,
-                                           steady_viscosity, threshold_cases)
+from rheodem.sweep.threshold_study import (amplitude_table, archived_cases, archived_costs, cost_per_cycle,
+                                           estimate_threshold, phase_points, steady_fits, steady_viscosity,
+                                           threshold_cases, write_cases_csv, write_cycles_csv)
+from rheodem.sweep.threshold_study import fmt as _f
 
 HERE = Path(__file__).resolve().parent
 PAPER_RESULTS = HERE.parent / "paper" / "results"
-ACT_COLS = ("active_fraction", "msd", "msd_y", "interacting_fraction", "max_contacts", "max_forced_pairs", "absorbing")
+SWEEPS = ("threshold_repulsive", "threshold_none", "threshold_repulsive_long", "threshold_none_long")
+STEADY = ("steady_os_repulsive", "steady_os_adhesive", "steady_ss_repulsive", "steady_ss_adhesive")
+KEYS = [(k, f) for k in ("repulsive", "adhesive") for f in ("oscillatory", "steady")]
 
 
 def _json(v: Any) -> Any:
@@ -68,12 +95,6 @@ def _json(v: Any) -> Any:
     if isinstance(v, np.bool_):
         return bool(v)
     return v
-
-
-def _f(v: Any, fmt: str = "{:.3g}") -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
-    return fmt.format(v)
 
 
 def case_costs(sweep_dirs: list[Path]) -> dict[str, dict[str, Any]]:
@@ -115,47 +136,57 @@ def _read_csv(path: Path) -> list[dict[str, Any]]:
         return list(csv.DictReader(fh))
 
 
-def _write_cycles(path: Path, cases) -> None:
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["case", "kind", "sr", "gamma0", "packing", "n", "gamma_tot", "eta_prime", "eta_star", "contact_share",
-                    *ACT_COLS])
-        for c in sorted(cases, key=lambda c: (c.kind, c.gamma0, c.packing)):
-            for k in range(c.eta_prime.size):
-                act = [c.activity.get(col) for col in ACT_COLS]
-                w.writerow([c.case, c.kind, _f(c.sr, "{:g}") if c.sr is not None else "", c.gamma0, c.packing, k + 1,
-                            f"{4 * c.gamma0 * (k + 1):.6g}", f"{c.eta_prime[k]:.8g}", f"{c.eta_star[k]:.8g}",
-                            _f(float(c.contact_share[k]), "{:.5g}"),
-                            *("" if a is None or k >= a.size or not np.isfinite(a[k]) else f"{a[k]:.6g}" for a in act)])
-
-
-def adhesive_long(rows: list[dict[str, Any]], cyc: CycleTable, out_dir: Path,
-                  quick_cycles: Path | None) -> list[dict[str, Any]]:
-    """The saturation verdict of each adhesive long run (its sweep's rows and cycle table),
-    its per-cycle table and figure."""
-    by_row = {r["case"]: r for r in rows}
+def adhesive_long(series: list[tuple], meta: dict[str, dict[str, Any]], out_dir: Path) -> list[dict[str, Any]]:
+    """The saturation verdict of each adhesive long run and their per-cycle table.
+    ``series``: per run (gamma0, n, |eta*|, eta', case hash); ``meta``: per case hash its
+    ``sr_attr``, ``hamaker``, ``status``, ``stop_reason``, ``packing``."""
     res = []
-    series = []
-    for case, idx in cyc.by_case().items():
-        meta = cyc.case_constants(idx)
-        n = np.asarray(cyc["n"][idx], float)
-        order = np.argsort(n)
-        n = n[order]
-        es = np.asarray(cyc["eta_star"][idx], float)[order]
-        e1 = np.asarray(cyc["eta_prime"][idx], float)[order]
-        sat = Saturation().compute(n, es)
-        row = by_row.get(case, {})
-        res.append({"case": case, "gamma0": meta.get("strain_amplitude"), "sr_attr": row.get("sr_attr"),
-                    "hamaker": meta.get("attraction.hamaker"), "status": row.get("status"), **sat.to_dict()})
-        series.append((meta.get("strain_amplitude"), n, es, e1, case))
+    for g, n, es, _e1, case in series:
+        m = meta.get(case, {})
+        res.append({"case": case, "gamma0": g, "sr_attr": m.get("sr_attr"), "hamaker": m.get("hamaker"),
+                    "status": m.get("status"), "stop_reason": m.get("stop_reason"), "packing": m.get("packing"),
+                    **Saturation().compute(n, es).to_dict()})
     with (out_dir / "adhesive_long_cycles.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["case", "gamma0", "n", "eta_prime", "eta_star"])
         for g, n, es, e1, case in sorted(series, key=lambda s: s[0]):
             for k in range(n.size):
                 w.writerow([case, g, int(n[k]), f"{e1[k]:.8g}", f"{es[k]:.8g}"])
-    _figure_adhesive_long(series, res, out_dir / "fig10_adhesive_long.png", quick_cycles)
     return res
+
+
+def _adhesive_live(rows: list[dict[str, Any]], cyc: CycleTable) -> tuple[list[tuple], dict[str, dict[str, Any]]]:
+    """The adhesive long runs' series and constants from their sweep's rows and cycle table."""
+    by_row = {r["case"]: r for r in rows}
+    series, meta = [], {}
+    for case, idx in cyc.by_case().items():
+        m = cyc.case_constants(idx)
+        n = np.asarray(cyc["n"][idx], float)
+        order = np.argsort(n)
+        series.append((m.get("strain_amplitude"), n[order], np.asarray(cyc["eta_star"][idx], float)[order],
+                       np.asarray(cyc["eta_prime"][idx], float)[order], case))
+        row = by_row.get(case, {})
+        meta[case] = {"sr_attr": row.get("sr_attr"), "hamaker": m.get("attraction.hamaker"),
+                      "status": row.get("status"), "stop_reason": row.get("stop_reason"), "packing": row.get("packing")}
+    return series, meta
+
+
+def _adhesive_archived(rows: list[dict[str, Any]], verdicts: list[dict[str, Any]]
+                       ) -> tuple[list[tuple], dict[str, dict[str, Any]]]:
+    """The same from the record: ``adhesive_long_cycles.csv`` rows and the archived verdicts
+    (their Sr_attr, A, status; a record without ``stop_reason`` predates it, and the long
+    runs have no steady stop)."""
+    by_case: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_case.setdefault(r["case"], []).append(r)
+    series = []
+    for case, rs in by_case.items():
+        rs = sorted(rs, key=lambda r: int(r["n"]))
+        n, es, e1 = (np.array([float(r[c]) for r in rs]) for c in ("n", "eta_star", "eta_prime"))
+        series.append((float(rs[0]["gamma0"]), n, es, e1, case))
+    meta = {v["case"]: {k: v.get(k) for k in ("sr_attr", "hamaker", "status", "stop_reason", "packing")}
+            for v in verdicts}
+    return series, meta
 
 
 def _figure_adhesive_long(series, res, out: Path, quick_cycles: Path | None) -> None:
@@ -205,62 +236,190 @@ def _latest_runs(cases, order: dict[str, int]):
     return kept, sorted(c.case for c in cases if best[(c.kind, c.gamma0, c.packing)] is not c)
 
 
+def _adhesive_rows(verdicts: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The adhesive long runs' verdicts as the sweep rows :func:`phase_points` reads."""
+    return [{"strain_amplitude": v.get("gamma0"), "sr_attr": v.get("sr_attr"), "stop_reason": v.get("stop_reason"),
+             "n_cycles": v.get("cycles"), "status": v.get("status"), "packing": v.get("packing")} for v in verdicts]
+
+
+def _keep_figure(archive_dir: Path | None, out_dir: Path, name: str) -> None:
+    """A figure drawn from raw data that is gone: the archived one stays (copied to ``out_dir``
+    when that is another directory)."""
+    if archive_dir is not None and (archive_dir / name).exists() and archive_dir.resolve() != out_dir.resolve():
+        shutil.copy2(archive_dir / name, out_dir / name)
+
+
+def _read_archive(d: Path | None) -> dict[str, Any]:
+    """The study's record in ``d`` (an earlier ``--out``): its runs, their costs, threshold.json
+    and the adhesive long runs' cycle rows, all read before anything is written."""
+    arch: dict[str, Any] = {"cases": [], "costs": {}, "json": {}, "adhesive": []}
+    if d is None:
+        return arch
+    cases_csv, cycles_csv = d / "threshold_cases.csv", d / "threshold_cycles.csv"
+    if cases_csv.exists() and cycles_csv.exists():
+        arch["cases"] = archived_cases(cases_csv, cycles_csv)
+        arch["costs"] = archived_costs(cases_csv)
+    if (d / "threshold.json").exists():
+        arch["json"] = json.loads((d / "threshold.json").read_text())
+    arch["adhesive"] = _read_csv(d / "adhesive_long_cycles.csv")
+    return arch
+
+
+def _merge_archive(live, archived, live_hashes: set[str]) -> tuple[list, list[str], list[str]]:
+    """The live runs with the archived ones: a live run of the same case hash replaces the
+    archived one when it has at least as many cycles. Returns (the runs, the hashes taken from
+    the archive, notes for the printout)."""
+    by_hash = {c.case: k for k, c in enumerate(live)}
+    cases, taken, notes = list(live), [], []
+    for a in archived:
+        k = by_hash.get(a.case)
+        if k is None:
+            cases.append(a)
+            taken.append(a.case)
+            if a.case in live_hashes:
+                notes.append(f"archived run {a.case} kept: its live run has fewer cycles than a window")
+        elif cases[k].relaxation.cycles < a.relaxation.cycles:
+            notes.append(f"archived run {a.case} kept: its live run has {cases[k].relaxation.cycles} cycles, "
+                         f"the archived one {a.relaxation.cycles}")
+            cases[k] = a
+            taken.append(a.case)
+    return cases, taken, notes
+
+
+def _fig2_points(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Steady Fig. 2 points read from threshold.json (its null values are nan)."""
+    return [{k: (math.nan if v is None and k in ("sr", "eta", "err") else v) for k, v in p.items()} for p in points]
+
+
+def _steady_section(steady_dirs: list[Path], archived: dict[str, Any], out_dir: Path, archive_dir: Path | None,
+                    notes: list[str]) -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, int]]:
+    """Fig. 2 in the steady state: per (kind, flow) the live points and fits when there are
+    any, else the archived ones; the phase-map points of the steady OS runs (live per kind
+    when there are any, else archived) and the counts of archived ones known only by state.
+    Returns (the threshold.json section, the phase points, those counts)."""
+    pts: dict[tuple[str, str], list[dict[str, Any]]] = {k: [] for k in KEYS}
+    fits: dict[tuple[str, str], dict[str, Any]] = {}
+    g0: set[float] = set()
+    phase: dict[str, list[dict[str, Any]]] = {}
+    if steady_dirs:
+        stables = [collect_tables(d) for d in steady_dirs]
+        srows = [r for rows_, _ in stables for r in rows_]
+        by_kind: dict[str, list] = {}
+        for c in threshold_cases(srows, CycleTable.concat([t for _, t in stables])):
+            by_kind.setdefault(c.kind, []).append(c)
+        phase = {k: phase_points(v) for k, v in by_kind.items()}
+        pts = {(k, f): steady_viscosity(srows, k, f) for k, f in KEYS}
+        fits = {k: steady_fits(v) for k, v in pts.items()}
+        g0 = {float(r["strain_amplitude"]) for r in srows if r.get("flow") == "oscillatory"
+              and r.get("strain_amplitude") is not None}
+    live = {k for k, v in pts.items() if v}
+    old = archived.get("steady_fig2") or {}
+    carried = []
+    for k in KEYS:
+        a = (old.get("points") or {}).get("/".join(k))
+        if k not in live and a:
+            pts[k] = _fig2_points(a)
+            fits[k] = (old.get("fits") or {}).get("/".join(k)) or steady_fits(pts[k])
+            carried.append("/".join(k))
+        fits.setdefault(k, steady_fits(pts[k]))
+    if carried:
+        g0 |= set(old.get("gamma0") or [])
+        notes.append(f"steady Fig. 2 {', '.join(carried)}: archived points and fits"
+                     + ("" if live else ", figure kept"))
+    for kind, p in (old.get("phase_points") or {}).items():
+        phase.setdefault(kind, p)
+    counts = {kind: c for kind, c in (old.get("phase_counts") or {}).items() if kind not in phase}
+    section = {"gamma0": sorted(g0), "points": {"/".join(k): v for k, v in pts.items()},
+               "fits": {"/".join(k): v for k, v in fits.items()}, "phase_points": phase}
+    if counts:
+        section["phase_counts"] = counts
+    if live:
+        figure_steady_viscosity(pts, fits, out_dir / "fig11_steady_viscosity.png", min(g0) if len(g0) == 1 else None)
+    elif carried:
+        _keep_figure(archive_dir, out_dir, "fig11_steady_viscosity.png")
+    return section, [p for v in phase.values() for p in v], {s: n for c in counts.values() for s, n in c.items()}
+
+
+def _legacy_phase_counts(arch: dict[str, Any], law_rows, quick_rows, law_msd) -> dict[str, dict[str, int]] | None:
+    """A record written before threshold.json kept the steady OS runs' phase points has only
+    the phase map's counts: their states are those counts less the points rebuilt from the
+    same record (its runs, the law's and the adhesive runs). Per kind (one kind only), or None
+    when they do not add up to the archived steady OS runs."""
+    j = arch["json"]
+    old = j.get("steady_fig2") or {}
+    by_state = (j.get("phase_map") or {}).get("by_state")
+    os_runs = {k.split("/")[0]: sum(p.get("of") or 0 for p in v) for k, v in (old.get("points") or {}).items()
+               if k.endswith("/oscillatory") and v}
+    if not os_runs:
+        return {}
+    if not by_state or len(os_runs) != 1:
+        return None
+    long_rows = [r for r in _adhesive_rows(j.get("adhesive_long") or []) if r["status"] == "finished"]
+    rebuilt = phase_points(arch["cases"], law_rows, quick_rows + long_rows, law_msd)
+    rest = {s: n - sum(p["state"] == s for p in rebuilt) for s, n in by_state.items()}
+    (kind, runs), = os_runs.items()
+    if any(n < 0 for n in rest.values()) or sum(rest.values()) != runs:
+        return None
+    return {kind: {s: n for s, n in rest.items() if n}}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("sweeps", nargs="+", type=Path, help="threshold sweep directories")
-    ap.add_argument("--adhesive", type=Path, default=None, help="the adhesive long-run sweep directory")
-    ap.add_argument("--steady", type=Path, nargs="*", default=[],
+    ap.add_argument("sweeps", nargs="*", type=Path, default=[HERE / s for s in SWEEPS],
+                    help="threshold sweep directories, earliest first (default: the study's four)")
+    ap.add_argument("--adhesive", type=Path, default=HERE / "adhesive_long",
+                    help="the adhesive long-run sweep directory")
+    ap.add_argument("--steady", type=Path, nargs="*", default=[HERE / s for s in STEADY],
                     help="the Fig. 2-in-the-steady-state sweep directories (steady_os_*, steady_ss_*)")
     ap.add_argument("--law", type=Path, default=PAPER_RESULTS / "law_cases.csv")
     ap.add_argument("--quick-adhesive", type=Path, default=PAPER_RESULTS / "quick_os_adhesive.csv")
     ap.add_argument("--out", type=Path, default=HERE / "results")
+    ap.add_argument("--archive", type=Path, default=None,
+                    help="the study's record to carry forward (an earlier --out; default: --out)")
+    ap.add_argument("--no-archive", action="store_true", help="the sweep directories only")
     ap.add_argument("--bootstrap", type=int, default=1000)
     ap.add_argument("--no-collect", action="store_true", help="use the tables as they are")
     args = ap.parse_args()
+    archive_dir = None if args.no_archive else (args.archive or args.out)
+    arch = _read_archive(archive_dir)
     dirs = [d for d in args.sweeps if (d / "cases").exists()]
+    adhesive = args.adhesive if args.adhesive is not None and (args.adhesive / "cases").exists() else None
+    steady_dirs = [d for d in args.steady if (d / "cases").exists()]
     if not args.no_collect:
-        for d in dirs + ([args.adhesive] if args.adhesive else []) + [d for d in args.steady if (d / "cases").exists()]:
+        for d in dirs + ([adhesive] if adhesive else []) + steady_dirs:
             subprocess.run([sys.executable, "-m", "rheodem.cli", "collect", str(d), "--quiet"], check=True)
     tables = [collect_tables(d) for d in dirs]
     rows = [r for rows_, _ in tables for r in rows_]
     cycles = CycleTable.concat([t for _, t in tables])
-    cases, superseded = _latest_runs(threshold_cases(rows, cycles), {r["case"]: k for k, (rs, _) in enumerate(tables)
-                                                                      for r in rs})
-    status = {r["case"]: r.get("status") for r in rows}
+    live_hashes = {r["case"] for r in rows}
+    merged, taken, notes = _merge_archive(threshold_cases(rows, cycles), arch["cases"], live_hashes)
+    # archived runs are the earliest directory (0); a run of the same hash keeps its live directory's place
+    cases, superseded = _latest_runs(merged, {r["case"]: k + 1 for k, (rs, _) in enumerate(tables) for r in rs})
+    cases.sort(key=lambda c: (c.kind, c.gamma0, c.packing))  # the record's order, wherever a run came from
+    superseded = sorted(set(superseded) | (set(arch["json"].get("superseded_runs") or []) - live_hashes))
+    kept = {c.case for c in cases}
+    archived_runs = sorted(h for h in taken if h in kept)
+    if archived_runs:
+        notes.append(f"{len(archived_runs)} of {len(cases)} runs from the record in {archive_dir} "
+                     "(raw data not present)")
     costs = case_costs(dirs)
+    costs.update({h: arch["costs"].get(h, {}) for h in taken})
     args.out.mkdir(parents=True, exist_ok=True)
     est = {k: estimate_threshold(cases, k, n_bootstrap=args.bootstrap) for k in ("repulsive", "none")}
     est_d = {k: (e.to_dict() if e is not None else None) for k, e in est.items()}
 
-    with (args.out / "threshold_cases.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["case", "status", "kind", "sr_repl", "gamma0", "packing", "stop_reason", "cycles", "state", "tau",
-                    "tau_err", "tau_censored", "f_first", "f_last", "d_yy", "eta_prime_last", "eta_prime_last_err",
-                    "eta_star_last", "contact_share_last", "steps_per_cycle", "cpu_s_per_cycle", "cpu_seconds",
-                    "rejected_steps", "max_overlap"])
-        for c in sorted(cases, key=lambda c: (c.kind, c.gamma0, c.packing)):
-            r = c.relaxation
-            co = costs.get(c.case, {})
-            cyc_run = co.get("cycles") or r.cycles
-            spc = co["steps"] / cyc_run if co.get("steps") and cyc_run else None
-            cpc = co["cpu_seconds"] / cyc_run if co.get("cpu_seconds") and cyc_run else None
-            m1, e1 = c.last(c.eta_prime)
-            w.writerow([c.case, status.get(c.case), c.kind, _f(c.sr, "{:g}") if c.sr else "", c.gamma0, c.packing,
-                        c.stop_reason, r.cycles, r.state, _f(r.tau, "{:.4g}"), _f(r.tau_err, "{:.2g}"), int(r.tau_censored),
-                        _f(r.f_first, "{:.4g}"), _f(r.f_last, "{:.4g}"), _f(r.d_yy, "{:.4g}"), _f(m1, "{:.5g}"),
-                        _f(e1, "{:.2g}"), _f(c.last(c.eta_star)[0], "{:.5g}"), _f(c.last(c.contact_share)[0], "{:.3g}"),
-                        _f(spc, "{:.0f}"), _f(cpc, "{:.3g}"), _f(co.get("cpu_seconds"), "{:.0f}"),
-                        co.get("rejected_steps"), _f(co.get("max_overlap"), "{:.3g}")])
-    _write_cycles(args.out / "threshold_cycles.csv", cases)
+    write_cases_csv(args.out / "threshold_cases.csv", cases, costs)
+    write_cycles_csv(args.out / "threshold_cycles.csv", cases)
 
     # the cost per cycle against gamma0 (per kind: median over packings)
     cost_table = []
     for kind in ("repulsive", "none"):
         for g in sorted({c.gamma0 for c in cases if c.kind == kind}):
-            cs = [costs.get(c.case, {}) for c in cases if c.kind == kind and c.gamma0 == g]
-            spc = [x["steps"] / x["cycles"] for x in cs if x.get("steps") and x.get("cycles")]
-            cpc = [x["cpu_seconds"] / x["cycles"] for x in cs if x.get("cpu_seconds") and x.get("cycles")]
-            ov = [x["max_overlap"] for x in cs if x.get("max_overlap") is not None]
+            cs = [c for c in cases if c.kind == kind and c.gamma0 == g]
+            per = [cost_per_cycle(costs.get(c.case, {}), c.relaxation.cycles) for c in cs]
+            spc = [x for x, _ in per if x is not None]
+            cpc = [y for _, y in per if y is not None]
+            ov = [costs[c.case]["max_overlap"] for c in cs if (costs.get(c.case) or {}).get("max_overlap") is not None]
             cost_table.append({"kind": kind, "gamma0": g, "runs": len(cs),
                                "steps_per_cycle": float(np.median(spc)) if spc else None,
                                "cpu_s_per_cycle": float(np.median(cpc)) if cpc else None,
@@ -269,28 +428,23 @@ def main() -> int:
     out: dict[str, Any] = {"threshold": est_d,
                            "amplitudes": {k: amplitude_table(cases, k) for k in ("repulsive", "none")},
                            "cost_per_cycle": cost_table,
-                           "runs": len(cases), "superseded_runs": superseded,
-                           "finished": sum(status.get(c.case) == "finished" for c in cases),
+                           "runs": len(cases), "superseded_runs": superseded, "archived_runs": archived_runs,
+                           "finished": sum(c.status == "finished" for c in cases),
                            "cpu_hours": sum((x.get("cpu_seconds") or 0.0) for x in costs.values()) / 3600.0}
     long_rows: list[dict[str, Any]] = []
-    if args.adhesive is not None and (args.adhesive / "cases").exists():
-        long_rows, long_cyc = collect_tables(args.adhesive)
-        quick_cyc = args.quick_adhesive.with_name(args.quick_adhesive.stem + "_cycles.csv")
-        out["adhesive_long"] = adhesive_long(long_rows, long_cyc, args.out, quick_cyc)
-    steady_dirs = [d for d in args.steady if (d / "cases").exists()]
-    steady_cases = []
-    if steady_dirs:
-        stables = [collect_tables(d) for d in steady_dirs]
-        srows = [r for rows_, _ in stables for r in rows_]
-        steady_cases = threshold_cases(srows, CycleTable.concat([t for _, t in stables]))
-        pts = {(k, f): steady_viscosity(srows, k, f) for k in ("repulsive", "adhesive") for f in ("oscillatory", "steady")}
-        fits = {k: steady_fits(v) for k, v in pts.items()}
-        g0 = sorted({float(r["strain_amplitude"]) for r in srows if r.get("flow") == "oscillatory"
-                     and r.get("strain_amplitude") is not None})
-        out["steady_fig2"] = {"gamma0": g0, "points": {f"{k}/{f}": v for (k, f), v in pts.items()},
-                              "fits": {f"{k}/{f}": v for (k, f), v in fits.items()}}
-        if any(pts.values()):
-            figure_steady_viscosity(pts, fits, args.out / "fig11_steady_viscosity.png", g0[0] if len(g0) == 1 else None)
+    if adhesive is not None:
+        long_rows, long_cyc = collect_tables(adhesive)
+        series, meta = _adhesive_live(long_rows, long_cyc)
+        out["adhesive_long"] = adhesive_long(series, meta, args.out)
+        _figure_adhesive_long(series, out["adhesive_long"], args.out / "fig10_adhesive_long.png",
+                              args.quick_adhesive.with_name(args.quick_adhesive.stem + "_cycles.csv"))
+    elif arch["adhesive"]:
+        notes.append(f"adhesive long runs: from {archive_dir / 'adhesive_long_cycles.csv'}, verdicts recomputed, "
+                     "figure kept")
+        series, meta = _adhesive_archived(arch["adhesive"], arch["json"].get("adhesive_long") or [])
+        out["adhesive_long"] = adhesive_long(series, meta, args.out)
+        long_rows = _adhesive_rows(out["adhesive_long"])
+        _keep_figure(archive_dir, args.out, "fig10_adhesive_long.png")
     law_rows = _read_csv(args.law)
     law_msd: dict[str, tuple[list[float], list[float]]] = {}
     for r in _read_csv(args.law.with_name("law_cycles.csv")):
@@ -298,18 +452,38 @@ def main() -> int:
             nn, mm = law_msd.setdefault(r["case"], ([], []))
             nn.append(float(r["n"]))
             mm.append(float(r["msd"]))
-    adh_rows = load_tables([str(args.quick_adhesive)])[0] if args.quick_adhesive.exists() else []
-    adh_rows = adh_rows + [r for r in long_rows if r.get("status") == "finished"]
+    quick_rows = load_tables([str(args.quick_adhesive)])[0] if args.quick_adhesive.exists() else []
+    adh_rows = quick_rows + [r for r in long_rows if r.get("status") == "finished"]
+    old_steady = arch["json"].get("steady_fig2")
+    if old_steady is not None and "phase_points" not in old_steady:
+        legacy = _legacy_phase_counts(arch, law_rows, quick_rows, law_msd)
+        if legacy is None:
+            notes.append("phase map: the archived steady-state OS runs do not follow from the record's counts: "
+                         "left out")
+        else:
+            old_steady["phase_counts"] = legacy
+    if steady_dirs or old_steady is not None:
+        out["steady_fig2"], steady_pts, not_drawn = _steady_section(steady_dirs, arch["json"], args.out, archive_dir,
+                                                                    notes)
+    else:
+        steady_pts, not_drawn = [], {}
     # the phase map: the threshold runs, the steady-state runs above gamma_c (their own OS
     # cases), the law's runs and the adhesive ones
-    points = phase_points(cases + steady_cases, law_rows, adh_rows, law_msd)
-    out["phase_map"] = {"points": len(points),
-                        "by_state": {s: sum(p["state"] == s for p in points) for s in sorted({p["state"] for p in points})}}
+    points = phase_points(cases) + steady_pts + phase_points((), law_rows, adh_rows, law_msd)
+    states = sorted({p["state"] for p in points} | set(not_drawn))
+    out["phase_map"] = {"points": len(points) + sum(not_drawn.values()),
+                        "by_state": {s: sum(p["state"] == s for p in points) + not_drawn.get(s, 0) for s in states}}
+    if not_drawn:
+        out["phase_map"]["not_drawn"] = not_drawn
+        notes.append(f"phase map: {sum(not_drawn.values())} steady-state OS runs known by state only "
+                     f"({not_drawn}), counted, not drawn")
     (args.out / "threshold.json").write_text(json.dumps(_json(out), indent=1) + "\n")
     if cases:
         figure_threshold(cases, args.out / "fig8_threshold.png", est_d)
     figure_phase_map(points, args.out / "fig9_phase_map.png", est_d)
     _print(out, cases)
+    for n in notes:
+        print(f"note: {n}")
     return 0
 
 

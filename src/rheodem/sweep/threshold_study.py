@@ -16,13 +16,21 @@ record), numbers out; :mod:`rheodem.figures.threshold` draws them.
 - :func:`phase_points`: the runs of the (gamma0, Sr) phase map, from these cases, the
   relaxation law's table and adhesive sweep rows;
 - :func:`steady_viscosity`, :func:`steady_fits`: Fig. 2 in the steady state (runs above
-  gamma_c that passed the drift test), ensemble points and their power-law and two-regime fits.
+  gamma_c that passed the drift test), ensemble points and their power-law and two-regime fits;
+- the study's record (``examples/threshold/results/``): :func:`write_cases_csv`
+  (``threshold_cases.csv``, a row per run with its state, tau and cost) and
+  :func:`write_cycles_csv` (``threshold_cycles.csv``, every cycle of every run) write it;
+  :func:`archived_cases` and :func:`archived_costs` read it back, so that a study whose raw
+  sweep directories are gone keeps its runs (the same :func:`threshold_cases`, hence the
+  same relaxation, state and tau to the tables' printed precision).
 """
 
 from __future__ import annotations
 
+import csv
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -32,7 +40,8 @@ from rheodem.sweep.relaxation_study import packing_label
 from rheodem.sweep.series import _viscosity
 
 __all__ = ["ThresholdCase", "threshold_cases", "estimate_threshold", "amplitude_table", "phase_points", "PHASES",
-           "steady_viscosity", "steady_fits"]
+           "steady_viscosity", "steady_fits", "write_cases_csv", "write_cycles_csv", "archived_cases", "archived_costs",
+           "cost_per_cycle", "fmt", "CASES_COLUMNS", "CYCLES_COLUMNS", "RECORD_ACTIVITY", "MISSING"]
 
 
 @dataclass
@@ -67,7 +76,10 @@ def threshold_cases(rows: list[dict[str, Any]], cycles, window: int = 10, d_min:
     """The OS cases of ``rows`` that have an activity record, with their state and relaxation
     (running cases too: their whole cycles are valid, and they are relaxing unless steady;
     a run not finished with fewer than ``window`` whole cycles is left out: every run from a
-    random packing starts diffusive, so its first cycles say nothing of its state)."""
+    random packing starts diffusive, so its first cycles say nothing of its state).
+
+    ``cycles``: a :class:`rheodem.sweep.tables.CycleTable` (the contact share of eta' from its
+    ``eta_prime_contact``, or its ``contact_share`` column where it has one)."""
     by_row = {r.get("case"): r for r in rows}
     out: list[ThresholdCase] = []
     for case, idx in cycles.by_case().items():
@@ -94,10 +106,13 @@ def threshold_cases(rows: list[dict[str, Any]], cycles, window: int = 10, d_min:
             continue
         e1 = np.asarray(cycles["eta_prime"][idx], np.float64)[order]
         es = np.asarray(cycles["eta_star"][idx], np.float64)[order]
-        ec = np.zeros_like(e1)
-        if "eta_prime_contact" in cycles:
-            ec = np.asarray(cycles["eta_prime_contact"][idx], np.float64)[order]
-        share = np.where(e1 > 0, ec / e1, np.nan)
+        if "contact_share" in cycles:  # the study's record keeps the share itself (archived_cases)
+            share = np.asarray(cycles["contact_share"][idx], np.float64)[order]
+        else:
+            ec = np.zeros_like(e1)
+            if "eta_prime_contact" in cycles:
+                ec = np.asarray(cycles["eta_prime_contact"][idx], np.float64)[order]
+            share = np.where(e1 > 0, ec / e1, np.nan)
         reason = row.get("stop_reason")
         status = row.get("status")
         my = act.get("msd_y")
@@ -300,4 +315,158 @@ def steady_fits(points: Sequence[dict[str, Any]]) -> dict[str, Any]:
                                  "akaike_weights": f.akaike_weights, "rate_dependent": f.rate_dependent}
         except ValueError as exc:
             out["two_regime"] = {"error": str(exc)}
+    return out
+
+
+# ------------------------------------------------------------------ the study's record
+#: The activity columns of ``threshold_cycles.csv``.
+RECORD_ACTIVITY = ("active_fraction", "msd", "msd_y", "interacting_fraction", "max_contacts", "max_forced_pairs",
+                   "absorbing")
+#: The columns of ``threshold_cases.csv`` (one row per run).
+CASES_COLUMNS = ("case", "status", "kind", "sr_repl", "gamma0", "packing", "stop_reason", "cycles", "state", "tau",
+                 "tau_err", "tau_censored", "f_first", "f_last", "d_yy", "eta_prime_last", "eta_prime_last_err",
+                 "eta_star_last", "contact_share_last", "steps_per_cycle", "cpu_s_per_cycle", "cpu_seconds",
+                 "rejected_steps", "max_overlap")
+#: The columns of ``threshold_cycles.csv`` (one row per run and cycle).
+CYCLES_COLUMNS = ("case", "kind", "sr", "gamma0", "packing", "n", "gamma_tot", "eta_prime", "eta_star",
+                  "contact_share") + RECORD_ACTIVITY
+#: What the tables print for a missing or non-finite value.
+MISSING = "\u2013"
+
+
+def fmt(v: Any, spec: str = "{:.3g}") -> str:
+    """``v`` printed with ``spec``; :data:`MISSING` for None and non-finite floats."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return MISSING
+    return spec.format(v)
+
+
+def cost_per_cycle(cost: dict[str, Any], cycles: int | None = None) -> tuple[float | None, float | None]:
+    """(steps, CPU seconds) per cycle of one run's cost record (``case_costs`` of
+    ``examples/threshold/threshold.py``, or :func:`archived_costs`): the recorded per-cycle
+    values of an archived run, else the totals over the record's ``cycles`` (run.json's count;
+    ``cycles`` when it has none)."""
+    n = cost.get("cycles") or cycles
+    spc = cost.get("steps_per_cycle")
+    cpc = cost.get("cpu_s_per_cycle")
+    if spc is None:
+        spc = cost["steps"] / n if cost.get("steps") and n else None
+    if cpc is None:
+        cpc = cost["cpu_seconds"] / n if cost.get("cpu_seconds") and n else None
+    return spc, cpc
+
+
+def _record_order(cases: Sequence[ThresholdCase]) -> list[ThresholdCase]:
+    return sorted(cases, key=lambda c: (c.kind, c.gamma0, c.packing))
+
+
+def write_cases_csv(path: str | Path, cases: Sequence[ThresholdCase], costs: dict[str, dict[str, Any]]) -> Path:
+    """``threshold_cases.csv``: one row per run (:data:`CASES_COLUMNS`, sorted by kind, gamma0
+    and packing): how it stopped, its relaxation (state, tau, f, D_yy), its last window's
+    eta', |eta*| and contact share, and its cost from ``costs`` (case hash -> record, see
+    :func:`cost_per_cycle`)."""
+    path = Path(path)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CASES_COLUMNS)
+        for c in _record_order(cases):
+            r = c.relaxation
+            co = costs.get(c.case, {})
+            spc, cpc = cost_per_cycle(co, r.cycles)
+            m1, e1 = c.last(c.eta_prime)
+            w.writerow([c.case, c.status, c.kind, fmt(c.sr, "{:g}") if c.sr else "", c.gamma0, c.packing,
+                        c.stop_reason, r.cycles, r.state, fmt(r.tau, "{:.4g}"), fmt(r.tau_err, "{:.2g}"),
+                        int(r.tau_censored), fmt(r.f_first, "{:.4g}"), fmt(r.f_last, "{:.4g}"), fmt(r.d_yy, "{:.4g}"),
+                        fmt(m1, "{:.5g}"), fmt(e1, "{:.2g}"), fmt(c.last(c.eta_star)[0], "{:.5g}"),
+                        fmt(c.last(c.contact_share)[0], "{:.3g}"), fmt(spc, "{:.0f}"), fmt(cpc, "{:.3g}"),
+                        fmt(co.get("cpu_seconds"), "{:.0f}"), co.get("rejected_steps"),
+                        fmt(co.get("max_overlap"), "{:.3g}")])
+    return path
+
+
+def write_cycles_csv(path: str | Path, cases: Sequence[ThresholdCase]) -> Path:
+    """``threshold_cycles.csv``: every cycle of every run (:data:`CYCLES_COLUMNS`; cycle n is
+    the row's place in the run's series, 1-based), eta', |eta*|, the contact share of eta' and
+    the activity columns :data:`RECORD_ACTIVITY` (empty where the run has none)."""
+    path = Path(path)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CYCLES_COLUMNS)
+        for c in _record_order(cases):
+            act = [c.activity.get(col) for col in RECORD_ACTIVITY]
+            for k in range(c.eta_prime.size):
+                w.writerow([c.case, c.kind, fmt(c.sr, "{:g}") if c.sr is not None else "", c.gamma0, c.packing, k + 1,
+                            f"{4 * c.gamma0 * (k + 1):.6g}", f"{c.eta_prime[k]:.8g}", f"{c.eta_star[k]:.8g}",
+                            fmt(float(c.contact_share[k]), "{:.5g}"),
+                            *("" if a is None or k >= a.size or not np.isfinite(a[k]) else f"{a[k]:.6g}" for a in act)])
+    return path
+
+
+def _cell(v: str | None) -> str | None:
+    """A text cell of the record: None when empty or :data:`MISSING`."""
+    return None if v is None or v in ("", MISSING) else v
+
+
+def _number(v: str | None) -> float:
+    v = _cell(v)
+    return math.nan if v is None else float(v)
+
+
+def _read_record(path: str | Path) -> list[dict[str, str]]:
+    with Path(path).open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def archived_cases(cases_csv: str | Path, cycles_csv: str | Path, window: int = 10,
+                   d_min: float = D_MIN) -> list[ThresholdCase]:
+    """The runs of the study's record (``threshold_cases.csv`` and ``threshold_cycles.csv``, as
+    :func:`write_cases_csv` and :func:`write_cycles_csv` write them) as :class:`ThresholdCase`
+    objects, for a study whose sweep directories are gone.
+
+    The per-cycle series go through :func:`threshold_cases` as a sweep's would (the same left-out
+    rows, the same :func:`rheodem.analysis.threshold.activity_relaxation`), so state, tau and the
+    rest agree with the run's row to its printed precision (the series are kept to 6-8
+    significant digits). Status, stop reason and packing come from the run's row. The record
+    keeps no volume fraction: ``phi`` is 0.40, the study's. Use the same ``window`` and
+    ``d_min`` as the study that wrote the record.
+    """
+    from rheodem.sweep.tables import CycleTable
+
+    rows = [{"case": r["case"], "status": _cell(r.get("status")), "stop_reason": _cell(r.get("stop_reason")),
+             "packing": _cell(r.get("packing"))} for r in _read_record(cases_csv)]
+    cyc = _read_record(cycles_csv)
+    kind = np.array([r["kind"] or "none" for r in cyc], dtype=object)
+    sr = np.array([_number(r["sr"]) for r in cyc], np.float64)
+    cols: dict[str, np.ndarray] = {
+        "case": np.array([r["case"] for r in cyc], dtype=object),
+        "flow": np.full(len(cyc), "oscillatory", dtype=object),
+        "kind": kind,
+        "strain_amplitude": np.array([float(r["gamma0"]) for r in cyc], np.float64),
+        "sr_repl": np.where(kind != "adhesive", sr, np.nan),
+        "sr_attr": np.where(kind == "adhesive", sr, np.nan),
+        "n": np.array([int(r["n"]) for r in cyc], np.int64)}
+    for c in ("gamma_tot", "eta_prime", "eta_star", "contact_share") + RECORD_ACTIVITY:
+        cols[c] = np.array([_number(r[c]) for r in cyc], np.float64)
+    return threshold_cases(rows, CycleTable(cols), window=window, d_min=d_min)
+
+
+def archived_costs(cases_csv: str | Path) -> dict[str, dict[str, Any]]:
+    """The cost of each run of ``threshold_cases.csv``, case hash -> the record ``case_costs``
+    of ``examples/threshold/threshold.py`` gives for a live run: ``steps`` (steps per cycle x
+    cycles), ``cycles``, ``cpu_seconds``, ``rejected_steps``, ``max_overlap`` (None where the row
+    has none), plus the row's own ``steps_per_cycle`` and ``cpu_s_per_cycle`` (taken over
+    run.json's cycle count, which the row does not keep: :func:`cost_per_cycle` uses them, so
+    that the rewritten row repeats them)."""
+    out: dict[str, dict[str, Any]] = {}
+    for r in _read_record(cases_csv):
+        cycles = int(r["cycles"])
+        spc, cpc, cpu, ov = (_number(r.get(k)) for k in ("steps_per_cycle", "cpu_s_per_cycle", "cpu_seconds",
+                                                         "max_overlap"))
+        rej = _cell(r.get("rejected_steps"))
+        out[r["case"]] = {"steps": spc * cycles if math.isfinite(spc) else None, "cycles": cycles,
+                          "cpu_seconds": cpu if math.isfinite(cpu) else None,
+                          "rejected_steps": int(rej) if rej is not None else None,
+                          "max_overlap": ov if math.isfinite(ov) else None,
+                          "steps_per_cycle": spc if math.isfinite(spc) else None,
+                          "cpu_s_per_cycle": cpc if math.isfinite(cpc) else None}
     return out
