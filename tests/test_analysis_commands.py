@@ -169,12 +169,17 @@ frames_per_cycle = 2
     assert d["eta_prime"] > 1 + 2.5 * 0.3 - 0.1
     assert 0.0 < d["median_gap"] < 0.2
     assert d["sr_attr"] > 0 and d["n_frames_used"] >= 3
-    # the per-cycle eta' from the library equals an independent trapezoid over the CSV
+    # the per-cycle eta' from the library equals the sum of the rows' exact step integrals over
+    # the cycle (dense output, the default in OS), and the trapezoid over the rows to its error
     s = res.run.stress
     T = 2 * math.pi / 10.0
+    assert res.run.meta["integrator"]["sample_times"] == "interpolated"
     sel = (s["t"] >= 2 * T - 1e-12) & (s["t"] <= 3 * T + 1e-12)
+    after = (s["t"] > 2 * T + 1e-12) & (s["t"] <= 3 * T + 1e-12)
+    integ = sum(np.asarray(s[k])[after].sum() for k in s if k.startswith("int_cos_sxy_"))
+    assert res.rheology.eta_prime[-1] == pytest.approx(2 / (T * 0.2 * 10.0) * integ, rel=1e-12)
     eta1 = 2 / (T * 0.2 * 10.0) * np.trapezoid(s["sxy"][sel] * np.cos(10.0 * s["t"][sel]), s["t"][sel])
-    assert res.rheology.eta_prime[-1] == pytest.approx(eta1, rel=1e-6)
+    assert res.rheology.eta_prime[-1] == pytest.approx(eta1, rel=2e-3)
 
 
 def test_analysis_speed_500_particles(tmp_path):

@@ -207,6 +207,14 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                             "start (oscillatory)", 0, 100_000),
         "checkpoint_interval": Field("float", 60.0, "wall-clock seconds between checkpoints", 0.0, None,
                                      lo_open=True),
+        "sample_times": Field("str", "auto", "how stress rows are timed: \"exact\" (a step lands on every "
+                                              "sample time), \"interpolated\" (steps land only on cycle starts "
+                                              "or units of strain, frames and the end; the rows between two "
+                                              "solves are interpolated, flagged in the column interpolated, and "
+                                              "carry the exact integrals of Sxy cos/sin over every step: "
+                                              "heun_events in steady or oscillatory shear), \"auto\" "
+                                              "(interpolated in oscillatory shear where it runs, else exact)",
+                              choices=("auto", "exact", "interpolated")),
     },
     "analysis": {
         "window": Field("int", 10, "trailing cycles (oscillatory) or units of strain (steady) of the plateau "
@@ -552,6 +560,12 @@ def _resolve_scheme(cfg: dict[str, Any]) -> None:
             raise ConfigError("[integrator] adaptive: imposed stress needs adaptive steps (the step lands on "
                               "strains; a fixed dt cannot)")
     _check_threads(integ.get("threads"))
+    if cfg["output"]["sample_times"] == "interpolated" and not (
+            integ["type"] == "overdamped" and integ["scheme"] == "heun_events" and integ["adaptive"]
+            and kind in ("steady", "oscillatory")):
+        raise ConfigError('[output] sample_times: "interpolated" needs the overdamped "heun_events" scheme with '
+                          'adaptive steps in steady or oscillatory shear (rate-controlled, one segment); use '
+                          '"exact" or "auto"')
     if integ["max_strain_step"] is None:
         integ["max_strain_step"] = DEFAULT_MAX_STRAIN_STEP[integ["scheme"]]
     if integ["cg_tolerance"] is None:

@@ -68,7 +68,7 @@ from rheodem.storage.integrity import OutputDamageError, repair_outputs
 from rheodem.observers.progress import ProgressPrinter, ProgressReport, ProgressTimer
 from rheodem.observers.steady import SteadyStateMonitor
 from rheodem.observers.strobe import StroboscopicRecorder
-from rheodem.observers.stress_log import TENSOR_COLUMNS, StressLog
+from rheodem.observers.stress_log import DENSE_FLAG_COLUMN, TENSOR_COLUMNS, StressLog
 from rheodem.observers.trajectory import TrajectoryWriter
 from rheodem.storage.runlock import RunLock
 from rheodem.storage.safeio import OutputError, atomic_write_text, check_writable
@@ -421,7 +421,9 @@ class Simulation:
             self._lock_takeover = f"{lock.took_over.describe()}: {lock.took_over.reason}"
             self._warn(f"{self.run_dir}: took over the stale lock of {self._lock_takeover}")
         store = CheckpointStore(self.run_dir, config_json=self._config_json)
-        self._log = log = StressLog(self.run_dir, extra_columns=("segment",) if self.schedule.segmented else ())
+        self._log = log = StressLog(self.run_dir, extra_columns=("segment",) if self.schedule.segmented else (),
+                                    dense=self._dense_log(resume))
+        self.monitor.dense = bool(log.dense_columns) and self.schedule.oscillatory  # the integral columns
         self._strobe = strobe = self._new_strobe()
         self._absorbing_row = None
         callbacks: list[Callable[[ProgressReport], None]] = [] if self.quiet else [ProgressPrinter()]
@@ -517,6 +519,25 @@ class Simulation:
                 from rheodem.storage.safeio import output_error
 
                 raise (output_error(exc, path) or exc) from None
+
+    def _dense_log(self, resume: bool) -> str | None:
+        """The dense-output columns of stress.csv (:class:`StressLog`'s ``dense``): those of the
+        integrator's sampling; a resumed run whose stress.csv was started with exact sample
+        times keeps them (``sample_times = "auto"`` resolved so by an earlier version)."""
+        integ = self.integrator
+        if getattr(integ, "sample_times", "exact") != "interpolated":
+            return None
+        path = self.run_dir / "stress.csv"
+        if resume and path.exists():
+            with path.open("rb") as fh:  # (damage is judged later, by the repair: no decoding errors here)
+                header = fh.readline().decode("ascii", errors="replace").strip().split(",")
+            if DENSE_FLAG_COLUMN not in header:
+                if self.config.output.sample_times == "interpolated":
+                    raise SimulationError(f'--resume: {path} was written with exact sample times; [output] '
+                                          'sample_times = "interpolated" cannot continue it (use "auto" or "exact")')
+                integ.use_exact_samples()
+                return None
+        return "oscillatory" if self.schedule.oscillatory else "steady"
 
     def _prepare_resume(self, store: CheckpointStore) -> int:
         """Before any work: run.json's configuration, the newest usable checkpoint, and the

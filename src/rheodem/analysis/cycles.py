@@ -8,6 +8,10 @@
   same integrals as :class:`~rheodem.analysis.rheology.OscillatoryShearRheology`
   (trapezoid on the actual sample times, :func:`~rheodem.analysis.statistics.cycle_integrals`),
   but only the first harmonic, so a log of 10^6 samples costs ~0.1 s and little memory.
+- :func:`dense_cycle_integrals` -- with dense output (``[output] sample_times =
+  "interpolated"``: the rows carry the exact integrals of Sxy cos/sin over every step,
+  ``int_cos_sxy_<c>``, ``int_sin_sxy_<c>``) the per-cycle integrals are their sums, exact
+  to the time integration; both classes use them when the log has them.
 
 Contributions (``sxy_<c>`` columns of ``stress.csv``, each the symmetrised xy part, so
 they add up to ``sxy``): ``stokes``, ``lubrication``, ``contact`` (= ``contact_normal`` +
@@ -23,9 +27,10 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from rheodem.analysis.base import Compute, computed_property
-from rheodem.analysis.statistics import cycle_integrals
+from rheodem.analysis.statistics import cycle_integrals, interval_sums
 
-__all__ = ["read_stress_columns", "CycleViscosity", "CYCLE_CONTRIBUTIONS", "STRESS_COLUMNS_NEEDED"]
+__all__ = ["read_stress_columns", "CycleViscosity", "CYCLE_CONTRIBUTIONS", "STRESS_COLUMNS_NEEDED",
+           "dense_cycle_integrals"]
 
 #: Contribution -> the ``stress.csv`` columns that add up to it.
 CYCLE_CONTRIBUTIONS: dict[str, tuple[str, ...]] = {
@@ -35,9 +40,31 @@ CYCLE_CONTRIBUTIONS: dict[str, tuple[str, ...]] = {
     "repulsion": ("sxy_repulsion",),
     "attraction": ("sxy_attraction",),
 }
-#: Columns :class:`CycleViscosity` reads.
+#: The raw contributions of the dense output's integral columns.
+DENSE_CONTRIBUTIONS = ("stokes", "lubrication", "contact_normal", "contact_tangential", "repulsion", "attraction")
+#: Columns :class:`CycleViscosity` reads (the dense output's when the log has them).
 STRESS_COLUMNS_NEEDED: tuple[str, ...] = ("t", "sxy") + tuple(c for cols in CYCLE_CONTRIBUTIONS.values()
-                                                             for c in cols)
+                                                             for c in cols) \
+    + tuple(f"int_{f}_sxy_{c}" for f in ("cos", "sin") for c in DENSE_CONTRIBUTIONS)
+
+
+def dense_cycle_integrals(stress: Mapping[str, np.ndarray], edges: np.ndarray
+                          ) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
+    """Per raw contribution ``c`` (``sxy_<c>``), the integrals over ``[edges[m], edges[m+1]]``
+    of ``Sxy_c cos(omega t)`` and ``Sxy_c sin(omega t)`` from the dense output's columns, and
+    under ``"total"`` their sums; None when the log has no such columns or an edge is not a
+    row time (:func:`~rheodem.analysis.statistics.interval_sums`)."""
+    names = [f"int_{f}_sxy_{c}" for f in ("cos", "sin") for c in DENSE_CONTRIBUTIONS]
+    if "t" not in stress or not all(k in stress for k in names):
+        return None
+    g = np.column_stack([np.asarray(stress[k], dtype=np.float64) for k in names])
+    sums = interval_sums(stress["t"], g, edges)
+    if sums is None:
+        return None
+    nc = len(DENSE_CONTRIBUTIONS)
+    out = {c: (sums[:, m], sums[:, nc + m]) for m, c in enumerate(DENSE_CONTRIBUTIONS)}
+    out["total"] = (sums[:, :nc].sum(axis=1), sums[:, nc:].sum(axis=1))
+    return out
 
 
 def _complete_length(path: Path) -> tuple[int, int, list[str]]:
@@ -121,7 +148,8 @@ class CycleViscosity(Compute):
 
     (relative viscosities; the same numbers as
     :class:`~rheodem.analysis.rheology.OscillatoryShearRheology`), and ``eta'_c`` from the
-    ``sxy_<c>`` columns. The accumulated strain at the end of cycle n is ``4 g0 n``.
+    ``sxy_<c>`` columns: trapezoid on the rows, or with dense output the sums of the rows'
+    exact integrals (:func:`dense_cycle_integrals`). The accumulated strain at the end of cycle n is ``4 g0 n``.
 
     Args:
         strain_amplitude: g0.
@@ -177,10 +205,17 @@ class CycleViscosity(Compute):
         edges = np.clip(np.arange(n_first, n_last + 1) * period, t[0], t[-1])
         cs, sn = np.cos(w * t), np.sin(w * t)
         scale = 2.0 / (period * g0 * w * self.viscosity)
+        self._n = np.arange(n_first, n_last, dtype=np.int64) + 1
+        dense = dense_cycle_integrals(stress, edges)
+        if dense is not None:  # exact integrals over every step (dense output)
+            self._e1, self._e2 = scale * dense["total"][0], scale * dense["total"][1]
+            for c, cols in CYCLE_CONTRIBUTIONS.items():
+                self._contribs[c] = scale * sum(dense[k[4:]][0] for k in cols)
+            self._mark_computed()
+            return self
         sxy = np.asarray(stress["sxy"], dtype=np.float64)
         both = cycle_integrals(t, np.column_stack([sxy * cs, sxy * sn]), edges)
         self._e1, self._e2 = scale * both[:, 0], scale * both[:, 1]
-        self._n = np.arange(n_first, n_last, dtype=np.int64) + 1
         for c, cols in CYCLE_CONTRIBUTIONS.items():
             if all(k in stress for k in cols):
                 f = np.asarray(stress[cols[0]], dtype=np.float64)

@@ -23,6 +23,7 @@ from typing import Mapping
 import numpy as np
 
 from rheodem.analysis.base import Compute, computed_property
+from rheodem.analysis.cycles import dense_cycle_integrals
 from rheodem.analysis.statistics import (BlockAverage, Plateau, block_average, cycle_integrals, detect_transient,
                                          oscillatory_plateaus, plateau)
 
@@ -191,7 +192,9 @@ class OscillatoryShearRheology(Compute):
         \\eta'' = \\frac{2}{T\\gamma_0\\omega}\\int \\Sigma_{xy}\\sin\\omega t\\,dt,\\quad
         |\\eta^*| = \\sqrt{\\eta'^2 + \\eta''^2}
 
-    (divided by mu: relative). Integrals use the actual sample times (trapezoid).
+    (divided by mu: relative). Integrals use the actual sample times (trapezoid); with dense
+    output (``int_*`` columns) the first harmonic is the sum of the rows' exact integrals over
+    every step (:func:`~rheodem.analysis.cycles.dense_cycle_integrals`).
     The k-th harmonic intensity is ``I_k = (2/T) |int Sxy exp(i k w t) dt|``; the
     nonlinearity is ``I_3/I_1``. Each cycle is placed at its accumulated strain
     ``gamma_tot = 4 g0 (n + 1)`` (at its end). Plateau values average the last
@@ -258,6 +261,11 @@ class OscillatoryShearRheology(Compute):
         prod = (np.stack(cols, axis=1)[:, :, None] * basis[:, None, :]).reshape(t.size, -1)
         integ = cycle_integrals(t, prod, edges).reshape(edges.size - 1, len(cols), basis.shape[1])
         nk = ks.size
+        dense = dense_cycle_integrals(stress, edges)
+        if dense is not None:  # the first harmonic exactly over every step (dense output)
+            for m, c in enumerate(["total"] + contribs):
+                if c in dense:
+                    integ[:, m, 0], integ[:, m, nk] = dense[c]
         scale = 2.0 / (T * g0 * w * self.viscosity)
         self._eta1 = scale * integ[:, 0, 0]
         self._eta2 = scale * integ[:, 0, nk]

@@ -40,6 +40,7 @@ __all__ = [
     "plateau",
     "power_law_fit",
     "cycle_integrals",
+    "interval_sums",
     "oscillatory_plateaus",
 ]
 
@@ -417,6 +418,34 @@ def oscillatory_plateaus(eta1: np.ndarray, eta2: np.ndarray, gamma_tot: np.ndarr
     p1 = plateau(eta1, x=gamma_tot, window=window, level=0.975)
     p2 = plateau(eta2, x=gamma_tot, window=window, level=0.975)
     return p1, p2
+
+
+def interval_sums(t: np.ndarray, g: np.ndarray, edges: np.ndarray, tol: float = 1e-9) -> np.ndarray | None:
+    """Sums over ``[edges[m], edges[m+1]]`` of per-row interval integrals ``g``: the row at
+    ``t[k]`` holds the integral over ``(t[k-1], t[k]]`` (the dense output's ``int_*`` columns
+    of ``stress.csv``), so the sum over the rows in ``(edges[m], edges[m+1]]`` is exact.
+
+    Args:
+        t: ``(n,)`` increasing row times [time].
+        g: ``(n,)`` or ``(n, k)`` interval integrals.
+        edges: ``(m + 1,)`` boundaries.
+        tol: how far (relative to the mean row spacing) an edge may be from its row.
+
+    Returns:
+        ``(m,)`` or ``(m, k)`` sums, or None when an edge is not a row time (the integrals of
+        the rows cannot be split there).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    g = np.asarray(g, dtype=np.float64)
+    e = np.asarray(edges, dtype=np.float64)
+    if t.size < 2 or e.size < 2:
+        return None
+    eps = tol * (t[-1] - t[0]) / (t.size - 1)
+    k = np.clip(np.searchsorted(t, e - eps, side="left"), 0, t.size - 1)
+    if np.any(np.abs(t[k] - e) > eps):
+        return None
+    csum = np.concatenate([np.zeros((1,) + g.shape[1:]), np.cumsum(g, axis=0)])
+    return csum[k[1:] + 1] - csum[k[:-1] + 1]
 
 
 def cycle_integrals(t: np.ndarray, f: np.ndarray, edges: np.ndarray) -> np.ndarray:

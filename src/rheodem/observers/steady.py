@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from rheodem.analysis.drift import slow_drift
-from rheodem.integrators.samples import N_HEAD
+from rheodem.integrators.samples import D_COS, D_SIN, N_HEAD
 from rheodem.protocol.schedule import Schedule
 
 
@@ -59,6 +59,9 @@ class SteadyStateMonitor:
         self.eta2: list[float] = []
         self._acc = np.zeros(2)  # running integrals of the current cycle
         self._last = np.array([math.nan, math.nan])  # (t, sxy) of the previous sample
+        #: The rows carry the dense output's integrals (set by the driver with the stress log's
+        #: columns): the per-cycle values are their sums instead of the trapezoid on the rows.
+        self.dense = False
         self.ss_strain: list[float] = []
         self.ss_eta: list[float] = []
 
@@ -74,6 +77,17 @@ class SteadyStateMonitor:
             return
         T = self.schedule.unit_time
         scale = 2.0 / (T * self.g0 * self.omega)
+        if self.dense:  # the rows' exact integrals over every step (dense output)
+            ic = rows[:, D_COS:D_COS + 6].sum(axis=1)
+            isn = rows[:, D_SIN:D_SIN + 6].sum(axis=1)
+            for t, a, b in zip(rows[:, 1], ic, isn):
+                self._acc[0] += a
+                self._acc[1] += b
+                if t > 0.0 and Schedule.on_grid(t, T):
+                    self.eta1.append(scale * self._acc[0])
+                    self.eta2.append(scale * self._acc[1])
+                    self._acc[:] = 0.0
+            return
         for t, s in zip(rows[:, 1], sxy):
             t0, s0 = self._last
             if math.isfinite(t0):

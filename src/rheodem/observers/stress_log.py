@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from rheodem.model.forces.pairs import CONTRIBUTIONS
-from rheodem.integrators.samples import N_HEAD
+from rheodem.integrators.samples import D_COS, D_FLAG, D_SIN, N_HEAD, N_STRESS_END
 from rheodem.storage.safeio import atomic_write_text, guard_output
 
 COMPONENTS = ("xx", "xy", "xz", "yx", "yy", "yz", "zx", "zy", "zz")
@@ -27,6 +27,12 @@ SUMMARY_COLUMNS = (
     ("step", "t", "strain", "strain_total", "rate", "sxx", "syy", "szz", "sxy", "sxz", "syz")
     + tuple(f"sxy_{c}" for c in CONTRIBUTIONS) + STAT_COLUMNS
 )
+#: Dense output (``[output] sample_times = "interpolated"``): the flag of an interpolated row,
+#: and in oscillatory shear the exact integrals over the row's interval ``(t_previous, t]``
+#: of each contribution's Sxy times cos(omega t) and sin(omega t) [stress x time].
+DENSE_FLAG_COLUMN = "interpolated"
+DENSE_INTEGRAL_COLUMNS = tuple(f"int_cos_sxy_{c}" for c in CONTRIBUTIONS) + tuple(f"int_sin_sxy_{c}"
+                                                                                   for c in CONTRIBUTIONS)
 TENSOR_COLUMNS = ("step", "t") + tuple(f"{c}_{m}" for c in CONTRIBUTIONS for m in COMPONENTS)
 
 
@@ -34,7 +40,7 @@ def split_samples(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Turn raw sample rows (kernel layout) into summary and tensor tables."""
     head = rows[:, :N_HEAD]
     tens = rows[:, N_HEAD:N_HEAD + 54].reshape(-1, 6, 3, 3)
-    stats = rows[:, N_HEAD + 54:].copy()
+    stats = rows[:, N_HEAD + 54:N_STRESS_END].copy()
     total = tens.sum(axis=1)
     sym = 0.5 * (total + np.swapaxes(total, 1, 2))
     six = np.stack([sym[:, 0, 0], sym[:, 1, 1], sym[:, 2, 2], sym[:, 0, 1], sym[:, 0, 2], sym[:, 1, 2]], axis=1)
@@ -54,18 +60,26 @@ class StressLog:
         run_dir: the run directory.
         extra_columns: columns appended to ``stress.csv`` after the standard ones (a protocol
             of segments: ``("segment",)``), given with each :meth:`append`.
+        dense: ``None`` (exact sample times), ``"steady"`` (dense output: the column
+            ``interpolated``) or ``"oscillatory"`` (and the integral columns
+            :data:`DENSE_INTEGRAL_COLUMNS`), written after the standard columns.
 
     Attributes:
         rows: data rows in each file (the same in both), for the checkpoint's record.
         columns: the header of ``stress.csv``.
     """
 
-    def __init__(self, run_dir: Path, extra_columns: tuple[str, ...] = ()):
+    def __init__(self, run_dir: Path, extra_columns: tuple[str, ...] = (), dense: str | None = None):
         self.summary_path = run_dir / "stress.csv"
         self.tensor_path = run_dir / "stress_tensors.csv"
         self.rows = 0
         self.extra_columns = tuple(extra_columns)
-        self.columns = SUMMARY_COLUMNS + self.extra_columns
+        if dense not in (None, "steady", "oscillatory"):
+            raise ValueError(f"dense must be None, 'steady' or 'oscillatory', got {dense!r}")
+        self._dense = dense
+        self.dense_columns: tuple[str, ...] = () if dense is None else (
+            (DENSE_FLAG_COLUMN,) + (DENSE_INTEGRAL_COLUMNS if dense == "oscillatory" else ()))
+        self.columns = SUMMARY_COLUMNS + self.dense_columns + self.extra_columns
         self._unsynced = False
 
     def open(self, resume: bool = False, rows: int = 0) -> None:
@@ -99,6 +113,10 @@ class StressLog:
         if len(rows) == 0:
             return
         summary, tensors = split_samples(rows)
+        if self._dense == "steady":
+            summary = np.column_stack([summary, rows[:, D_FLAG]])
+        elif self._dense == "oscillatory":
+            summary = np.column_stack([summary, rows[:, D_FLAG], rows[:, D_COS:D_SIN + 6]])
         if self.extra_columns:
             summary = np.column_stack([summary] + [np.asarray(extra[c], dtype=float) for c in self.extra_columns])
         for path, table in ((self.summary_path, summary), (self.tensor_path, tensors)):

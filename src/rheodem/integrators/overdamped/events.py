@@ -61,6 +61,15 @@ moved by ``h' = 2 (strain to go) / |rate1 + rate2|``, so that it lands exactly; 
 springs were implicit over h (and the start's over the step the last rate gave), within a
 relative O(h) of h', which keeps the step second order (the difference enters once per sample
 strain, not per step; ``max_landing_step_mismatch`` reports the largest).
+
+Oscillatory shear: the affine part of a step's displacement is the flow's exact strain increment
+times the mean of the start's and the predictor's y (Heun's trapezoid of the two stages' rates
+drifts from the box's strain by O(h^3) per step where steps are not uniform, which the error
+estimate, on non-affine velocities, does not see). Dense output (``ctl[C_LAND] > 0``,
+``[output] sample_times = "interpolated"``): steps land only on cycle starts (steady shear: units
+of strain), frames and the end; every solve computes its stress, and the sample rows between
+two solves are interpolated with the exact integrals of each row's interval
+(:func:`rheodem.integrators.samples.dense_samples`).
 """
 
 from __future__ import annotations
@@ -69,22 +78,23 @@ import numba as nb
 import numpy as np
 
 from rheodem.model.box import lab_image, wrap_offset, wrap_positions_shifts
-from rheodem.protocol.flow import F_AMP, F_CODE, STRESS, rate_at, strain_at
+from rheodem.protocol.flow import F_AMP, F_CODE, OSCILLATORY, STRESS, rate_at, strain_at
 from rheodem.model.forces.pairs import N_STATS, P_H_IN
 from rheodem.integrators.overdamped.activity import record_interactions, transfer_seen
 from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_FREE, coulomb_switch, finish_step,
                                                      pair_scratch, pair_status, prepare_step, right_hand_side)
 from rheodem.integrators.overdamped.crossings import (crossing_weights, find_crossings, gap_error, list_gaps,
                                                       nonaffine_error)
-from rheodem.integrators.overdamped.control import (C_DT_MAX, C_DT_MIN, C_GAP, C_GAPTOL, C_MAXITER, C_RTOL,
-                                                    C_STRAIN, C_THREADS, C_TOL, SEG_C0, SEG_CLOCK, SEG_END_SAMPLE,
+from rheodem.integrators.overdamped.control import (C_DT_MAX, C_DT_MIN, C_GAP, C_GAPTOL, C_LAND, C_MAXITER,
+                                                    C_OMEGA, C_RTOL, C_STRAIN, C_THREADS, C_TOL, SEG_C0, SEG_CLOCK,
+                                                    SEG_END_SAMPLE,
                                                     W_CROSSINGS, W_LAND_MISMATCH, W_LANDINGS, W_REBUILDS,
                                                     W_REJECTED, W_STEPS, W_VIOL, clip_target_from, count_solve,
                                                     on_sample_from, radius_range)
 from rheodem.integrators.overdamped.heun import LAND_TOL, LAND_TOL_CG
 from rheodem.integrators.overdamped.imposed_stress import split_rate_solve
 from rheodem.integrators.overdamped.solver import active_pairs, factor_blocks, pcg_factored
-from rheodem.integrators.samples import sample_row
+from rheodem.integrators.samples import N_DENSE_STATE, close_dense_row, dense_samples, sample_row, store_dense
 from rheodem.model.neighbors import build_pairs, list_is_stale, transfer_history
 
 # step-size controller: safety factor, largest growth and shrink per step
@@ -193,7 +203,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                    sample_dt, frame_dt, t_end, reach, skin, initial, samples, work,
                    seg, strain, rate, U0, Uh,
                    status, h0, mode1, xi1, fric1, U_prev, K2_prev, t_prev, factors, factor_age,
-                   Uh_prev, Uh2_prev, carry, irec, seen_pair, seen_part):
+                   Uh_prev, Uh2_prev, carry, dense, irec, seen_pair, seen_part):
     """Advance from ``t`` (velocities ``U`` solved there, for a step ``dt_cur``) to ``t_stop``
     or by ``max_steps`` steps; the arguments are those of
     :func:`rheodem.integrators.overdamped.heun.advance_heun` (the segment vector ``seg``, the
@@ -204,9 +214,12 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
     start; under imposed stress its U_0 parts, and ``Uh_prev``, ``Uh2_prev`` its U_h parts),
     ``t_prev`` (its time, a 1-array), ``carry`` (a 2-array: the step the implicit springs of
     the solve at ``t`` used, and under imposed stress the crossing correction of the strain
-    not yet on the segment clock) and the interaction record of :mod:`.activity` (``irec``,
-    ``seen_pair``, ``seen_part``). ``t_stop``, ``sample_dt``, ``frame_dt``, ``t_end`` are on the
-    segment's clock. Returns those of ``advance_heun`` (``strain`` and ``rate`` after
+    not yet on the segment clock), the dense-output state ``dense`` (layout
+    :data:`rheodem.integrators.samples.DN_*`; used when ``ctl[C_LAND] > 0``: steps land only on
+    that grid, frames and the end, and the sample rows between two solves are interpolated,
+    :func:`rheodem.integrators.samples.dense_samples`) and the interaction record of
+    :mod:`.activity` (``irec``, ``seen_pair``, ``seen_part``). ``t_stop``, ``sample_dt``,
+    ``frame_dt``, ``t_end`` are on the segment's clock. Returns those of ``advance_heun`` (``strain`` and ``rate`` after
     ``n_samples``) plus the per-pair arrays and ``seen_pair``."""
     n = pos.shape[0]
     volume = lx * ly * lz
@@ -255,16 +268,23 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
     aux_stats = np.zeros(N_STATS)
     aux_xi, aux_fric, aux_ft = np.zeros((mp, 3)), np.zeros(mp, np.int8), np.zeros((mp, 3))
     land_tol = LAND_TOL if LAND_TOL > LAND_TOL_CG * rtol else LAND_TOL_CG * rtol
+    # dense output: steps land on the coarser grid (cycle starts, units of strain) only
+    dense_mode = ctl[C_LAND] > 0.0
+    land_dt = ctl[C_LAND] if dense_mode else sample_dt
+    omega = ctl[C_OMEGA]
+    scratch = np.zeros((6, 3, 3))
     if not stressed:
         strain = strain_at(fp, t)
         rate = rate_at(fp, t)
     rate_last = rate
+    # oscillatory rate control: the affine displacement of a step from the exact strain increment
+    exact_affine = fp[F_CODE] == OSCILLATORY
     while True:
         if not solve_first:
             clock = strain_total if strain_clock else t
             if clock >= t_stop - eps_t or steps_here >= max_steps:
                 break
-            target = clip_target_from(clock, c0, sample_dt, frame_dt, t_end, eps_t)
+            target = clip_target_from(clock, c0, land_dt, frame_dt, t_end, eps_t)
             if not stressed:
                 strain = strain_at(fp, t)
                 rate = rate_at(fp, t)
@@ -411,6 +431,13 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                 unwrapped[i, 0] += lab_image(unwrapped[i, 1], yi, ly) * ly * dgamma
                 for c in range(3):
                     dd = 0.5 * h_move * (U[i, c] + k2[i, c])
+                    if c == 0 and exact_affine:
+                        # the affine part with the flow's exact strain increment (the trapezoid of
+                        # the two stages' rates drifts from the box's strain by O(h^3) per step
+                        # where the steps are not uniform; the error estimate does not see it)
+                        w1 = U[i, 0] - rate * (yi - y0)
+                        w2 = k2[i, 0] - rate_new * (pos_p_y[i] - y0)
+                        dd = 0.5 * h_move * (w1 + w2) + dgamma * (0.5 * (yi + pos_p_y[i]) - y0)
                     pos_p[i, c] = pos[i, c] + dd
                     unwrapped[i, c] += dd
                     nonaffine[i, c] += dd
@@ -509,7 +536,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                 dt = ctl[C_DT_MAX]
             if abs(rate) > 0.0 and ctl[C_STRAIN] / abs(rate) < dt:
                 dt = ctl[C_STRAIN] / abs(rate)
-            target = clip_target_from(clock, c0, sample_dt, frame_dt, t_end, eps_t)
+            target = clip_target_from(clock, c0, land_dt, frame_dt, t_end, eps_t)
             if strain_clock:
                 # dt_cur is the step control's bound; the springs take the step the last rate
                 # gives (the step itself follows from the rate solved here)
@@ -546,6 +573,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
         refactor = fresh or rebuilt
         if refactor:
             factor_age[0] = 0
+        want_stress = on_sample or dense_mode
         if stressed:
             rate, vslide, t_gap = _stress_start(
                 pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz, delta, dt, prm, geo, mode1,
@@ -555,8 +583,8 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
         else:
             vslide, t_gap = _solve_start(pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly, lz,
                                          delta, dt, prm, geo, mode1, ft_applied, ft_trial, status, rate, y0,
-                                         stokes_diag, b, inv_blocks, rtol, maxiter, on_sample, stress, stats, xi1,
-                                         fric1, work, cg_work, refactor, threads)
+                                         stokes_diag, b, inv_blocks, rtol, maxiter, want_stress, stress, stats,
+                                         xi1, fric1, work, cg_work, refactor, threads)
         record_interactions(geo, pair_i, pair_j, seen_pair, seen_part, irec)
         pair_status(geo, prm, status)
         if not rebuilt:  # pairs that crossed in this step follow their gaps in the next one
@@ -598,8 +626,14 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
                 m2 = s2
         if np.sqrt(m2) > max_na:
             max_na = np.sqrt(m2)
+        if dense_mode:  # the rows between the last solve and this one, then this one's
+            n_samples = dense_samples(samples, n_samples, dense, t, strain_total, step, stress, stats, sample_dt,
+                                      eps_t, fp, volume, phi, omega, scratch)
+            store_dense(dense, t, strain_total, step, stress, stats)
         if on_sample:
             sample_row(samples[n_samples], step, t, strain_solve, strain_total, rate, stress, stats, volume, phi)
+            if dense_mode:
+                close_dense_row(samples[n_samples], dense)
             n_samples += 1
         if not final and ctl[C_GAP] * t_gap < dt_next:
             dt_next = ctl[C_GAP] * t_gap
@@ -628,6 +662,7 @@ class EventsScheme:
         self.Uh_prev = np.zeros((m, 6))
         self.Uh2_prev = np.zeros((m, 6))
         self.carry = np.zeros(2)
+        self.dense = np.zeros(N_DENSE_STATE)
 
     def _sized(self, P: int) -> None:
         if self.status.shape[0] != P:
@@ -642,7 +677,7 @@ class EventsScheme:
         self._sized(args[9].shape[0])
         res = advance_events(*args, self.status, self.h0, self.mode1, self.xi1, self.fric1, self.U_prev,
                              self.K2_prev, self.t_prev, self.factors, self.factor_age, self.Uh_prev, self.Uh2_prev,
-                             self.carry, record.acc, record.sized(args[9].shape[0]), record.seen_part)
+                             self.carry, self.dense, record.acc, record.sized(args[9].shape[0]), record.seen_part)
         self.status, self.h0, self.mode1, self.xi1, self.fric1, record.seen_pair = res[14:]
         return res[:14]
 
@@ -651,7 +686,7 @@ class EventsScheme:
                "ev_xi1": self.xi1.copy(), "ev_fric1": self.fric1.copy(), "ev_U_prev": self.U_prev.copy(),
                "ev_K2_prev": self.K2_prev.copy(),
                "ev_factors": self.factors.copy(), "ev_factor_age": self.factor_age.copy(),
-               "ev_t_prev": self.t_prev.copy(), "ev_carry": self.carry.copy()}
+               "ev_t_prev": self.t_prev.copy(), "ev_carry": self.carry.copy(), "ev_dense": self.dense.copy()}
         if self.Uh_prev.shape[0]:
             out.update(ev_Uh_prev=self.Uh_prev.copy(), ev_Uh2_prev=self.Uh2_prev.copy())
         return out
@@ -669,6 +704,8 @@ class EventsScheme:
         self.t_prev[:] = fields["ev_t_prev"]
         if "ev_carry" in fields:  # (absent from checkpoints before imposed stress; unused in rate control)
             self.carry[:] = fields["ev_carry"]
+        if "ev_dense" in fields:  # (absent before dense output; unused with exact sample times)
+            self.dense[:] = fields["ev_dense"]
         if self.Uh_prev.shape[0]:
             self.Uh_prev[:] = fields["ev_Uh_prev"]
             self.Uh2_prev[:] = fields["ev_Uh2_prev"]

@@ -28,8 +28,8 @@ import numpy as np
 
 from rheodem.integrators.base import Integrator
 from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, C_GAP, C_GAPTOL, C_HEUN,
-                                                    C_MAXITER, C_RTOL, C_STRAIN, C_THREADS, C_TOL, N_CTL, N_SEG, N_WORK, SEG_C0,
-                                                    SEG_CLOCK, SEG_END_SAMPLE, W_CROSSINGS, W_ITERS, W_LAND_MISMATCH,
+                                                    C_LAND, C_MAXITER, C_OMEGA, C_RTOL, C_STRAIN, C_THREADS, C_TOL,
+                                                    N_CTL, N_SEG, N_WORK, SEG_C0, SEG_CLOCK, SEG_END_SAMPLE, W_CROSSINGS, W_ITERS, W_LAND_MISMATCH,
                                                     W_LAND_SOLVES, W_LANDINGS, W_REBUILDS, W_REJECTED, W_RESID,
                                                     W_RESOLVES, W_SOLVES, W_STEPS, W_VIOL)
 from rheodem.integrators.overdamped.activity import InteractionRecord
@@ -49,6 +49,19 @@ _STRESS_WORK_NAMES = {W_LANDINGS: "landing_steps", W_LAND_SOLVES: "landing_resol
 #: A strain-limited stress segment: the largest step is that of a sample strain at
 #: eta_r = DT_MAX_VISCOSITY (the landing on the sample strains bounds it in practice).
 DT_MAX_VISCOSITY = 1e4
+#: Dense output: the longest step, in sample intervals. It bounds the linear interpolation
+#: between two solves and the trapezoid error of the affine motion (which the error estimate,
+#: on non-affine velocities, does not see: with 10 intervals two spheres out of range drifted
+#: 9e-6 a per cycle from the affine path, with 2 intervals 4e-7); on the paper's OS case it
+#: never binds (steps per cycle the same for 1, 2 and 10).
+DENSE_MAX_SAMPLES = 2
+
+
+def dense_output_supported(scheme: str, segmented: bool, adaptive: bool) -> bool:
+    """Whether ``[output] sample_times = "interpolated"`` can run: heun_events with adaptive
+    steps in a rate-controlled flow of one segment (steady or oscillatory shear; ``segmented``:
+    a protocol of segments or an imposed stress)."""
+    return scheme == "heun_events" and adaptive and not segmented
 
 
 def on_sample_grid(t_stop: float, c0: float, sample_dt: float) -> float:
@@ -78,12 +91,16 @@ class OverdampedIntegrator(Integrator):
         super().__init__(cfg, system, flow, schedule)
         integ = self.config.integrator
         self.scheme = integ.scheme
-        self.ctl = self._control(integ)
         self.work_counters = np.zeros(N_WORK)
         segs = schedule.segments
         self._segmented = schedule.segmented
         self._stressed = any(sg.flow.is_stress for sg in segs)
-        self._ctls = [self._control(integ, sg) for sg in segs] if self._segmented else [self.ctl]
+        mode = self.config.output.sample_times
+        if mode == "auto":  # oscillatory shear only: in steady shear the samples force few steps
+            mode = "interpolated" if schedule.oscillatory and dense_output_supported(
+                self.scheme, self._segmented or self._stressed, integ.adaptive) else "exact"
+        self.sample_times = mode
+        self._ctls = [self._control(integ, sg) for sg in segs] if self._segmented else [self._control(integ)]
         self.ctl = self._ctls[0]
         # imposed stress: the two velocity parts of the solve (warm starts, exact restarts)
         n = system.n
@@ -131,7 +148,20 @@ class OverdampedIntegrator(Integrator):
         c[C_MAXITER] = integ.cg_max_iterations
         c[C_HEUN] = 0.0 if self.scheme == "euler" else 1.0
         c[C_THREADS] = self.threads
+        if seg is None and getattr(self, "sample_times", "exact") == "interpolated":
+            c[C_LAND] = self.schedule.unit_time
+            c[C_OMEGA] = self.flow.omega if self.schedule.oscillatory else 0.0
+            if integ.adaptive:
+                c[C_DT_MAX] = DENSE_MAX_SAMPLES * sdt
         return c
+
+    def use_exact_samples(self) -> None:
+        """Sample at exact times (every sample a landed step), as a run started without dense
+        output did: a resumed run keeps the sampling its stress.csv was started with."""
+        if self.sample_times != "exact":
+            self.sample_times = "exact"
+            self.ctl = self._control(self.config.integrator)
+            self._ctls = [self.ctl]
 
     # ------------------------------------------------------------------ contract
     def start(self, state: State) -> np.ndarray:
@@ -183,7 +213,8 @@ class OverdampedIntegrator(Integrator):
         t_stop = on_sample_grid(t_stop, segv[SEG_C0], sample_dt)
         # at most one sample per solve, and one per sample time up to the stop
         span = (min(t_stop, t_end) - clock) / sample_dt
-        samples = np.zeros((int(min(max_steps, max(span, 0.0) + 2.0)) + 2, N_SAMPLE_COLS))
+        per_step = DENSE_MAX_SAMPLES + 1 if ctl[C_LAND] > 0.0 else 1
+        samples = np.zeros((int(min(per_step * max_steps, max(span, 0.0) + 2.0)) + 2, N_SAMPLE_COLS))
         args = (state.position, U, state.unwrapped, s.radius, s.species, s.coef, s.prm, ctl, s.stokes_diag,
                 state.pair_i, state.pair_j, state.xi, state.frictional, state.nonaffine, state.max_nonaffine,
                 state.strain_travel, state.strain_total, b.lx, b.ly, b.lz, s.y0, s.phi, fp,
@@ -245,6 +276,7 @@ class OverdampedIntegrator(Integrator):
         w = self.work()
         solves = max(w["solves"], 1.0)
         meta: dict[str, Any] = {"type": self.kind, "scheme": self.scheme, "adaptive": integ.adaptive,
+                                "sample_times": self.sample_times,
                                 "cg_tolerance": integ.cg_tolerance, **self.thread_metadata()}
         if integ.adaptive:
             keys = ("error_tolerance", "gap_fraction", "max_strain_step") if self.scheme == "heun_events" \
