@@ -320,3 +320,23 @@ def test_every_cycle_has_its_row_at_large_times(tmp_path):
     assert a["cycle"].tolist() == [float(k) for k in range(1, 131)]
     _, pos = read_strobe(tmp_path / "r")
     assert pos.shape[0] == 131
+
+
+@pytest.mark.parametrize("sample_times", ["exact", "interpolated"])
+def test_every_cycle_start_lands_at_large_times(tmp_path, sample_times):
+    """At t ~ 1e5 (omega 0.009091, the threshold study's gamma0 = 1.1) an ulp of t exceeds 1e-12
+    of a sample interval, and the frame grid (k T) and the sample grid (100 k (T/100)) differ by
+    one: steps that landed on a cycle start were not recognised as on it, the sample there and
+    the cycle's stroboscopic row were lost (before the fix: 120 of 130 rows, 12 974 of 13 001
+    samples). The landing tolerance is now at least 8 ulps of the call's largest time."""
+    conf = _two_spheres(tmp_path / "two.dat", 2.5, 2.0)
+    cfg = _two_sphere_case(conf, 1.1, 130, {"integrator": {"max_strain_step": 0.05}},
+                           angular_frequency=0.009091, absorbing_stop=False)
+    cfg["output"]["stress_samples_per_cycle"] = 100
+    cfg["output"]["sample_times"] = sample_times
+    Simulation(cfg, tmp_path / "r", quiet=True).run()
+    a = read_activity(tmp_path / "r")
+    assert a["cycle"].tolist() == [float(n) for n in range(1, 131)]
+    t = np.asarray(open_run(tmp_path / "r").stress["t"])
+    assert t.size == 130 * 100 + 1
+    assert np.allclose(t / (2 * np.pi / 0.009091) * 100, np.arange(t.size), rtol=0, atol=1e-6)

@@ -105,7 +105,8 @@ def test_interpolated_os_run_matches_exact_sampling_with_fewer_steps(tmp_path):
 def test_row_integrals_match_the_rows_on_a_grid_finer_than_the_steps(tmp_path):
     """On a sample grid much finer than the steps the rows trace the piecewise-linear stress
     the integrals integrate: the trapezoid on the rows equals the sum of the rows' integrals to
-    the grid's O(dt^2) (3.5e-8 measured)."""
+    the grid's own error, (omega dt)^2 / 12 = 2e-7 here for the cos weight, plus the kinks at
+    the solves between rows (3e-7 measured)."""
     from rheodem.analysis.statistics import cycle_integrals
 
     sim = Simulation(_os("interpolated", cycles=1, stress_samples_per_cycle=4000), tmp_path / "r", quiet=True)
@@ -118,7 +119,7 @@ def test_row_integrals_match_the_rows_on_a_grid_finer_than_the_steps(tmp_path):
     assert (s["interpolated"] == 1).sum() > 0.3 * t.size  # steps span samples
     trap = cycle_integrals(t, s["sxy"] * np.cos(t), np.array([0.0, 2 * math.pi]))[0]
     exact = sum(s[k] for k in s if k.startswith("int_cos_")).sum()
-    assert trap == pytest.approx(exact, rel=2e-7)
+    assert trap == pytest.approx(exact, rel=1e-6)
 
 
 def test_interpolated_needs_heun_events_in_rate_controlled_shear():

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from rheodem.analysis.threshold import ThresholdEstimate, activity_relaxation
-from rheodem.sweep.threshold_study import ThresholdCase, amplitude_table, estimate_threshold, phase_points
+from rheodem.sweep.threshold_study import (ThresholdCase, amplitude_table, estimate_threshold, phase_points,
+                                           quiet_cycle)
 
 
 def _msd(d):
@@ -137,6 +138,8 @@ def test_study_tables_phase_points_and_figures(tmp_path):
         cases.append(_case("none", 1.0, seed, np.exp(-(n - 1) / 500.0), "cap"))
     tab = amplitude_table(cases, "repulsive")
     assert [r["gamma0"] for r in tab] == [0.5, 2.0, 3.0]
+    # exp(-(n-1)/4) falls below 1e-2 at n = 19.4; its 5-cycle mean two cycles later
+    assert tab[0]["quiet_cycle"] == [21, 21, 21] and tab[1]["quiet_cycle"] == [None, None, None]
     assert tab[0]["states"]["absorbing"] == 3 and tab[1]["states"]["active"] == 3
     assert tab[1]["d_yy"] == pytest.approx(0.3, abs=0.01) and tab[1]["eta_prime"] == pytest.approx(3.0)
     est = estimate_threshold(cases, "repulsive")
@@ -211,3 +214,21 @@ def test_steady_fig2_points_count_only_steady_runs_and_fit_the_slope(tmp_path):
     pts = {("repulsive", "oscillatory"): os_pts, ("repulsive", "steady"): steady_viscosity(rows, "repulsive", "steady")}
     fits = {k: steady_fits(v) for k, v in pts.items()}
     assert figure_steady_viscosity(pts, fits, tmp_path / "f.png", gamma0=2.0).stat().st_size > 10000
+
+
+def test_quiet_cycle_counts_from_the_last_burst():
+    """The time to the quiet state: the last cycle whose 5-cycle mean D_yy is above 1e-2; a run
+    that bursts again after a quiet spell counts from its last burst; one that ends active is
+    censored (None)."""
+    d = np.full(60, 1e-4)
+    d[:10] = 0.05           # active for 10 cycles
+    d[30:33] = 0.1          # a burst at cycles 31-33
+    c = _case("none", 1.1, 1, d, "steady")
+    # 5-cycle means stay above 1e-2 through cycle 37 (the burst's 0.3 / 5 = 0.06 until it leaves the window)
+    assert quiet_cycle(c) == 37
+    assert quiet_cycle(_case("none", 1.1, 1, np.full(30, 1e-4), "steady")) == 0
+    assert quiet_cycle(_case("none", 1.5, 1, np.full(30, 0.2), "steady")) is None
+    gap = d.copy()
+    gap[35:37] = np.nan  # cycles without an activity row: left out, the cycle numbers kept
+    c.activity["msd_y"] = _msd(gap)
+    assert quiet_cycle(c) == 37

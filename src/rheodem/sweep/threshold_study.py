@@ -39,7 +39,7 @@ from rheodem.analysis.threshold import D_MIN, STATES, ActivityRelaxation, Thresh
 from rheodem.sweep.relaxation_study import packing_label
 from rheodem.sweep.series import _viscosity
 
-__all__ = ["ThresholdCase", "threshold_cases", "estimate_threshold", "amplitude_table", "phase_points", "PHASES",
+__all__ = ["ThresholdCase", "threshold_cases", "estimate_threshold", "amplitude_table", "quiet_cycle", "phase_points", "PHASES",
            "steady_viscosity", "steady_fits", "write_cases_csv", "write_cycles_csv", "archived_cases", "archived_costs",
            "cost_per_cycle", "fmt", "CASES_COLUMNS", "CYCLES_COLUMNS", "RECORD_ACTIVITY", "MISSING"]
 
@@ -150,9 +150,35 @@ def _ens(values: list[float]) -> tuple[float | None, float | None]:
     return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else None)
 
 
+def quiet_cycle(case: ThresholdCase, level: float = D_MIN, span: int = 5) -> int | None:
+    """How long a run took to go quiet: the last cycle whose trailing ``span``-cycle mean of
+    D_yy = <dy^2>/2 [a^2/cycle] exceeds ``level`` (the activity threshold; 0 when no cycle
+    does), or None when the run never went quiet (its final ``span`` cycles are above: censored
+    at its length). A first-passage time that sees intermittent bursts (a run that falls below
+    ``level`` and bursts again counts from its last burst), unlike tau, which fits the decay of
+    the whole series. Cycles are the positions of the run's series (cycles without an activity
+    row are left out of the means)."""
+    d = 0.5 * np.asarray(case.activity.get("msd_y", ()), np.float64)  # index k: cycle k + 1
+    ok = np.isfinite(d)
+    if not ok.any():
+        return None
+    # trailing means over the cycles that have a row (a cycle without one is left out, not zero)
+    c = np.concatenate([[0.0], np.cumsum(np.where(ok, d, 0.0))])
+    m = np.concatenate([[0], np.cumsum(ok)])
+    k = np.arange(1, d.size + 1)
+    lo = np.maximum(k - span, 0)
+    cnt = m[k] - m[lo]
+    mean = np.where(cnt > 0, (c[k] - c[lo]) / np.maximum(cnt, 1), 0.0)
+    above = np.flatnonzero(mean > level)
+    if above.size and above[-1] == d.size - 1:
+        return None
+    return int(above[-1] + 1) if above.size else 0
+
+
 def amplitude_table(cases: Sequence[ThresholdCase], kind: str) -> list[dict[str, Any]]:
     """Per amplitude of one kind: the states and the ensemble over packings of the last
-    window's eta', |eta*|, contact share of eta', active fraction, D_yy and tau."""
+    window's eta', |eta*|, contact share of eta', active fraction, D_yy and tau, and each
+    packing's time to the quiet state (:func:`quiet_cycle`)."""
     sel = [c for c in cases if c.kind == kind]
     out = []
     for g in sorted({c.gamma0 for c in sel}):
@@ -169,6 +195,8 @@ def amplitude_table(cases: Sequence[ThresholdCase], kind: str) -> list[dict[str,
             m, e = _ens(vals)
             row[name], row[name + "_err"] = m, e
         row["tau_censored"] = sum(c.relaxation.tau_censored for c in cs)
+        # the time to the quiet state per packing (None: not quiet at its end, censored at its length)
+        row["quiet_cycle"] = [quiet_cycle(c) for c in cs]
         out.append(row)
     return out
 

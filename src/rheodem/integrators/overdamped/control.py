@@ -35,6 +35,24 @@ SEG_CLOCK, SEG_C0, SEG_END_SAMPLE = 0, 1, 2
 N_SEG = 3
 
 
+@nb.njit(cache=True)
+def landing_tolerance(sample_dt, t, t_stop, t_end):
+    """How close a step must come to a time to have landed on it: 1e-12 of a sample interval,
+    and at least 8 ulps of the largest time of the call. At t ~ 1e5 (omega ~ 0.01, ~100 cycles)
+    an ulp, 1.5e-11, exceeds 1e-12 of a sample interval of ~7: a step meant to land on a cycle
+    start missed it by an ulp, so the sample there and the cycle's stroboscopic row were lost
+    and the kernel ran on to the next sample (a sixth of the cycles of the threshold study's
+    long runs past cycle 95)."""
+    big = abs(t)
+    if np.isfinite(t_stop) and abs(t_stop) > big:
+        big = abs(t_stop)
+    if np.isfinite(t_end) and abs(t_end) > big:
+        big = abs(t_end)
+    e = 1e-12 * sample_dt
+    u = 8.0 * 2.220446049250313e-16 * big
+    return e if e > u else u
+
+
 @nb.njit(cache=True, inline="always")
 def clip_target(t, sample_dt, frame_dt, t_end, eps_t):
     """The next time a step must land on: the next sample, frame or the end after ``t``."""

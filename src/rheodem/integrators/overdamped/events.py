@@ -90,6 +90,7 @@ from rheodem.integrators.overdamped.control import (C_DT_MAX, C_DT_MIN, C_GAP, C
                                                     SEG_END_SAMPLE,
                                                     W_CROSSINGS, W_LAND_MISMATCH, W_LANDINGS, W_REBUILDS,
                                                     W_REJECTED, W_STEPS, W_VIOL, clip_target_from, count_solve,
+                                                    landing_tolerance,
                                                     on_sample_from, radius_range)
 from rheodem.integrators.overdamped.heun import LAND_TOL, LAND_TOL_CG
 from rheodem.integrators.overdamped.imposed_stress import split_rate_solve
@@ -237,7 +238,7 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
     maxiter = int(ctl[C_MAXITER])
     tol = ctl[C_TOL]
     threads = int(ctl[C_THREADS])
-    eps_t = 1e-12 * sample_dt
+    eps_t = landing_tolerance(sample_dt, t, t_stop, t_end)
     steps_here = 0
     pos_p = np.empty((n, 3))
     pos_p_y = np.empty(n)

@@ -57,7 +57,8 @@ from rheodem.integrators.overdamped.assembly import (coulomb_switch, finish_step
 from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, C_GAP, C_HEUN, C_MAXITER, C_RTOL, C_THREADS,
                                                     C_STRAIN, SEG_C0, SEG_CLOCK, SEG_END_SAMPLE, W_LAND_MISMATCH,
                                                     W_LAND_SOLVES, W_LANDINGS, W_REBUILDS, W_STEPS, W_VIOL,
-                                                    clip_target_from, count_solve, on_sample_from, radius_range)
+                                                    clip_target_from, count_solve, landing_tolerance, on_sample_from,
+                                                    radius_range)
 from rheodem.integrators.overdamped.imposed_stress import stress_controlled_solve
 from rheodem.integrators.overdamped.solver import active_pairs, block_preconditioner, pcg
 from rheodem.integrators.samples import sample_row
@@ -128,7 +129,7 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
     rtol = ctl[C_RTOL]
     maxiter = int(ctl[C_MAXITER])
     threads = int(ctl[C_THREADS])
-    eps_t = 1e-12 * sample_dt
+    eps_t = landing_tolerance(sample_dt, t, t_stop, t_end)
     steps_here = 0
     heun = ctl[C_HEUN] != 0.0
     pos_p = np.empty((n, 3))
