@@ -496,14 +496,16 @@ def _print(out: dict[str, Any], cases) -> None:
         print(f"\n## {kind}: gamma_c = {_f(t['gamma_c'])}  interval {t['gamma_c_ci']}  bracket {t['bracket']}  "
               f"share-1/2 crossing {_f(t['gamma_half'])}  packings {t['packings']}")
         print(f"   onset fit {t['onset']}\n   exponents {t['exponents']}")
-        print("| gamma0 | runs | absorbing / quiet / relaxing / active | cycles | eta' last | contact share | f (0.01 a) | D_yy [a^2/cycle] | log10 tau |")
-        print("|---|---|---|---|---|---|---|---|---|")
+        print("| gamma0 | runs | absorbing / quiet / relaxing / active | cycles | eta' last | contact share | f (0.01 a) | D_yy [a^2/cycle] | log10 tau | quiet after (cycles) |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         for r in out["amplitudes"][kind]:
             s = r["states"]
             print(f"| {r['gamma0']:g} | {r['runs']} | {s['absorbing']} / {s['quiet']} / {s['relaxing']} / {s['active']} | "
                   f"{','.join(str(c) for c in r['cycles'])} | {_f(r['eta_prime'], '{:.3f}')} ± {_f(r['eta_prime_err'], '{:.2g}')} | "
                   f"{_f(r['contact_share'], '{:.2f}')} | {_f(r['f_last'], '{:.3f}')} | {_f(r['d_yy'], '{:.3g}')} | "
-                  f"{_f(r['log10_tau'], '{:.2f}')} ({r['tau_censored']} censored) |")
+                  f"{_f(r['log10_tau'], '{:.2f}')} ({r['tau_censored']} censored) | "
+                  + ",".join(str(q) if q is not None else f">{n}" for q, n in zip(r["quiet_cycle"], r["cycles"]))
+                  + " |")
     print("\n| kind | gamma0 | runs | steps/cycle | CPU s/cycle | max overlap [a] |\n|---|---|---|---|---|---|")
     for r in out["cost_per_cycle"]:
         print(f"| {r['kind']} | {r['gamma0']:g} | {r['runs']} | {_f(r['steps_per_cycle'], '{:.0f}')} | "

@@ -4,8 +4,9 @@
 - :func:`figure_threshold`: (a) the stroboscopic gradient diffusivity D_yy(n) of every run,
   colour per gamma0 (solid: repulsive, dashed: no repulsion); (b) its last-window value (the
   order parameter: it falls by orders of magnitude below gamma_c) and the active fraction
-  against gamma0, with gamma_c and its interval; (c) the relaxation time of D_yy against
-  |gamma0 - gamma_c| on both sides (open: lower bounds); (d) the last window's eta' against gamma0 with the contact share of it.
+  against gamma0, with gamma_c and its interval; (c) the time to the quiet state
+  (:func:`rheodem.sweep.threshold_study.quiet_cycle`) against gamma0 with gamma_c's interval
+  (open: never quiet, the run's length); (d) the last window's eta' against gamma0 with the contact share of it.
 - :func:`figure_phase_map`: the model in (Sr, gamma0): absorbing / quiet / still relaxing /
   active (repulsive panel) and aggregating / steady (adhesive panel), coloured by the cycles
   the run took to be in its state (open: lower bounds), with gamma_c, the paper's amplitudes
@@ -25,7 +26,7 @@ import numpy as np
 from rheodem.analysis.threshold import D_MIN
 from rheodem.figures.base import _new_figure, _save
 from rheodem.sweep.series import FigureError
-from rheodem.sweep.threshold_study import ThresholdCase
+from rheodem.sweep.threshold_study import ThresholdCase, quiet_cycle
 
 __all__ = ["figure_threshold", "figure_phase_map", "figure_steady_viscosity", "PAPER_AMPLITUDES", "EXPERIMENT_AMPLITUDES"]
 
@@ -111,32 +112,22 @@ def figure_threshold(cases: Sequence[ThresholdCase], out: str | Path,
     b.set_title("(b) the order parameter against the amplitude", fontsize=8)
     if b.get_legend_handles_labels()[0]:
         b.legend(fontsize=6, loc="lower right")
-    # (c) tau against |gamma0 - gamma_c|
+    # (c) the time to the quiet state against gamma0, with gamma_c's interval (against gamma0, not
+    # |gamma0 - gamma_c|: the runs that show the slowing down lie inside gamma_c's interval)
     for kind in ("repulsive", "none"):
-        est = estimates.get(kind)
-        gc = est.get("gamma_c") if est else None
-        if gc is None:
-            continue
         for x in (x for x in cases if x.kind == kind):
-            r = x.relaxation
-            if not (math.isfinite(r.tau) and r.tau > 0) or x.gamma0 == gc:
-                continue
-            mk = "v" if x.gamma0 < gc else "^"
-            c.plot(abs(x.gamma0 - gc), r.tau, mk, color=kind_col[kind], mfc="none" if r.tau_censored else kind_col[kind],
+            q = quiet_cycle(x)
+            c.plot(x.gamma0 * (1.01 if kind == "none" else 0.99), max(q if q is not None else x.relaxation.cycles, 0.5),
+                   "v" if q is not None else "^", color=kind_col[kind], mfc="none" if q is None else kind_col[kind],
                    ms=5)
-        for side, mk in (("below", "v"), ("above", "^")):
-            e = (est.get("exponents") or {}).get(side)
-            if e:
-                xs = np.geomspace(0.05, 5, 20)
-                c.plot(xs, e["prefactor"] * xs ** -e["nu"], color=kind_col[kind], lw=0.7,
-                       ls="-" if side == "below" else ":", label=f"{kind} {side}: ν = {e['nu']:.2f}")
+        _band(c, estimates.get(kind), kind_col[kind], f"γc ({'Sr 1e-2' if kind == 'repulsive' else 'no repulsion'})")
     c.set_xscale("log")
     c.set_yscale("log")
-    c.set_xlabel("|γ0 − γc|")
-    c.set_ylabel("τ of D_yy(n) [cycles] (open: lower bound)")
-    c.set_title("(c) relaxation time (▼ absorbing side, ▲ active side)", fontsize=8)
+    c.set_xlabel("γ0")
+    c.set_ylabel("cycles to the quiet state (▲ open: never quiet, the run's length)")
+    c.set_title("(c) time to the quiet state: the last cycle whose 5-cycle mean D_yy > D_min", fontsize=8)
     if c.get_legend_handles_labels()[0]:
-        c.legend(fontsize=6)
+        c.legend(fontsize=6, loc="upper left")
     # (d) eta' of the last window and its contact share
     d2 = d.twinx()
     for kind in ("repulsive", "none"):
