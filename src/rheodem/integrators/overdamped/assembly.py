@@ -31,6 +31,7 @@ from rheodem.model.forces.repulsion import repulsion_magnitude
 from rheodem.integrators.overdamped.solver import (G_ACTIVE, G_AI, G_AJ, G_D, G_H, G_K, G_KNDT, G_KTDT, G_NX,
                                                    G_NY, G_NZ, G_XA, G_YA, G_YBII, G_YBJI, G_YCII, G_YCIJ,
                                                    G_YCJJ, N_GEO, pair_linear)
+from rheodem.integrators.overdamped.control import W_VIOL
 from rheodem.kernels import FASTMATH, particle_slots, use_threads
 
 # contact modes
@@ -621,6 +622,25 @@ def pair_scratch(P):
     forces, new history (sized to the Verlet list, so rebuilt with it)."""
     return (np.zeros((P, N_GEO)), np.zeros(P, np.int8), np.zeros((P, 3)), np.zeros((P, 3)),
             np.zeros((P, 3)), np.zeros(P, np.int8))
+
+
+@nb.njit(cache=True, inline="always")
+def finish_or_switch(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate, dt, want_stress, stress,
+                     stats, xi_new, fric_new, ft_trial, attempt, work):
+    """The end of one attempt of a start-of-step solve (every overdamped scheme): the stress
+    (when ``want_stress``) and history of :func:`finish_step` at the solved velocities, then
+    either the solve stands (no sticking contact beyond the Coulomb bound, or the last of three
+    attempts) or the violating contacts slide at the bound (:func:`coulomb_switch`, counted in
+    ``work[W_VIOL]``) and the caller solves again. Returns (stands, max sliding speed, closing
+    time of the nearest gap)."""
+    stress[:, :, :] = 0.0
+    viol, vslide, t_gap = finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate, dt,
+                                      want_stress, stress, stats, xi_new, fric_new, ft_trial)
+    if viol == 0 or attempt == 2:
+        return True, vslide, t_gap
+    work[W_VIOL] += 1
+    coulomb_switch(mode, geo, ft_applied, ft_trial)
+    return False, vslide, t_gap
 
 
 @nb.njit(cache=True)

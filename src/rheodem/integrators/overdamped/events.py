@@ -81,7 +81,7 @@ from rheodem.model.box import lab_image, wrap_offset, wrap_positions_shifts
 from rheodem.protocol.flow import F_AMP, F_CODE, OSCILLATORY, STRESS, rate_at, strain_at
 from rheodem.model.forces.pairs import N_STATS, P_H_IN
 from rheodem.integrators.overdamped.activity import record_interactions, transfer_seen
-from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_FREE, coulomb_switch, finish_step,
+from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_FREE, finish_or_switch, finish_step,
                                                      pair_scratch, pair_status, prepare_step, right_hand_side)
 from rheodem.integrators.overdamped.crossings import (crossing_weights, find_crossings, gap_error, list_gaps,
                                                       nonaffine_error)
@@ -89,7 +89,7 @@ from rheodem.integrators.overdamped.control import (C_DT_MAX, C_DT_MIN, C_GAP, C
                                                     C_OMEGA, C_RTOL, C_STRAIN, C_THREADS, C_TOL, SEG_C0, SEG_CLOCK,
                                                     SEG_END_SAMPLE,
                                                     W_CROSSINGS, W_LAND_MISMATCH, W_LANDINGS, W_REBUILDS,
-                                                    W_REJECTED, W_STEPS, W_VIOL, clip_target_from, count_solve,
+                                                    W_REJECTED, W_STEPS, clip_target_from, count_solve,
                                                     landing_tolerance,
                                                     on_sample_from, radius_range)
 from rheodem.integrators.overdamped.heun import LAND_TOL, LAND_TOL_CG
@@ -137,13 +137,10 @@ def _solve_start(pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, ly
         it, res = pcg_factored(U, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter, cg_work[0], cg_work[1],
                                cg_work[2], cg_work[3], threads)
         count_solve(work, it, res)
-        stress[:, :, :] = 0.0
-        viol, vslide, t_gap = finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate, dt,
-                                          want_stress, stress, stats, xi1, fric1, ft_trial)
-        if viol == 0 or attempt == 2:
+        stands, vslide, t_gap = finish_or_switch(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate,
+                                                 dt, want_stress, stress, stats, xi1, fric1, ft_trial, attempt, work)
+        if stands:
             break
-        work[W_VIOL] += 1
-        coulomb_switch(mode, geo, ft_applied, ft_trial)
     return vslide, t_gap
 
 
@@ -173,13 +170,10 @@ def _stress_start(pos, U, radius, species, coef, pair_i, pair_j, xi, fric, lx, l
                                 U1,
                                 cg_work, aux_stress, aux_stats, aux_xi, aux_fric, aux_ft, rtol, maxiter, work,
                                 threads)
-        stress[:, :, :] = 0.0
-        viol, vslide, t_gap = finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate, dt,
-                                          want_stress, stress, stats, xi1, fric1, ft_trial)
-        if viol == 0 or attempt == 2:
+        stands, vslide, t_gap = finish_or_switch(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate,
+                                                 dt, want_stress, stress, stats, xi1, fric1, ft_trial, attempt, work)
+        if stands:
             break
-        work[W_VIOL] += 1
-        coulomb_switch(mode, geo, ft_applied, ft_trial)
     return rate, vslide, t_gap
 
 

@@ -52,11 +52,11 @@ import numpy as np
 from rheodem.model.box import lab_image, wrap_offset, wrap_positions, wrap_positions_shifts
 from rheodem.protocol.flow import F_AMP, F_CODE, STRESS, rate_at, strain_at
 from rheodem.model.forces.pairs import N_STATS
-from rheodem.integrators.overdamped.assembly import (coulomb_switch, finish_step, pair_scratch, prepare_step,
+from rheodem.integrators.overdamped.assembly import (finish_or_switch, finish_step, pair_scratch, prepare_step,
                                                      right_hand_side)
 from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, C_GAP, C_HEUN, C_MAXITER, C_RTOL, C_THREADS,
                                                     C_STRAIN, SEG_C0, SEG_CLOCK, SEG_END_SAMPLE, W_LAND_MISMATCH,
-                                                    W_LAND_SOLVES, W_LANDINGS, W_REBUILDS, W_STEPS, W_VIOL,
+                                                    W_LAND_SOLVES, W_LANDINGS, W_REBUILDS, W_STEPS,
                                                     clip_target_from, count_solve, landing_tolerance, on_sample_from,
                                                     radius_range)
 from rheodem.integrators.overdamped.imposed_stress import stress_controlled_solve
@@ -329,13 +329,11 @@ def advance_heun(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_diag
                 block_preconditioner(geo, pair_i, pair_j, stokes_diag, inv_blocks, threads)
                 it, res = pcg(U, b, geo, act, stokes_diag, inv_blocks, rtol, maxiter, threads)
                 count_solve(work, it, res)
-                stress[:, :, :] = 0.0
-                viol, vslide, t_gap = finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly,
-                                                  rate, dt, on_sample, stress, stats, xi_new, fric_new, ft_trial)
-                if viol == 0 or attempt == 2:
+                stands, vslide, t_gap = finish_or_switch(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm,
+                                                         ly, rate, dt, on_sample, stress, stats, xi_new, fric_new,
+                                                         ft_trial, attempt, work)
+                if stands:
                     break
-                work[W_VIOL] += 1
-                coulomb_switch(mode, geo, ft_applied, ft_trial)
         record_interactions(geo, pair_i, pair_j, seen_pair, seen_part, irec)
         if on_sample:
             sample_row(samples[n_samples], step, t, strain, strain_total, rate, stress, stats, volume, phi)

@@ -15,8 +15,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from rheodem.integrators.overdamped.assembly import coulomb_switch, finish_step, prepare_step, right_hand_side
-from rheodem.integrators.overdamped.control import W_VIOL, count_solve
+from rheodem.integrators.overdamped.assembly import finish_or_switch, finish_step, prepare_step, right_hand_side
+from rheodem.integrators.overdamped.control import count_solve
 from rheodem.integrators.overdamped.solver import active_pairs, block_preconditioner, pcg, pcg_factored
 
 #: heun_events: the unit-rate solve's CG tolerance relative to the run's (at most UH_TOL_MAX);
@@ -70,13 +70,11 @@ def stress_controlled_solve(pos, radius, species, coef, prm, stokes_diag, pair_i
         count_solve(work, it, res)
         rate = _rate_of(U0, Uh, U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, volume, phi, sigma, dt,
                         aux_stress, aux_stats, aux_xi, aux_fric, aux_ft)
-        stress[:, :, :] = 0.0
-        viol, vslide, t_gap = finish_step(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate, dt,
-                                          want_stress, stress, stats, xi_new, fric_new, ft_trial)
-        if viol == 0 or attempt == 2:
+        stands, vslide, t_gap = finish_or_switch(U, pos, pair_i, pair_j, geo, mode, ft_applied, xi, prm, ly, rate,
+                                                 dt, want_stress, stress, stats, xi_new, fric_new, ft_trial,
+                                                 attempt, work)
+        if stands:
             break
-        work[W_VIOL] += 1
-        coulomb_switch(mode, geo, ft_applied, ft_trial)
     return rate, vslide, t_gap
 
 
