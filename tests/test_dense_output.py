@@ -40,7 +40,7 @@ def test_step_integrals_are_exact_for_a_linear_stress():
     sb[1, 0, 1] = sb[1, 1, 0] = 5.0 * vol
     acc = np.zeros(12)
     t_lo, t_hi = 0.5, 0.9
-    dense_integrals(acc, ta, sa, tb, sb, t_lo, t_hi, w, fp, vol, phi)
+    dense_integrals(acc, ta, sa, tb, sb, t_lo, t_hi, fp, vol, phi)
 
     def closed(f, a, b):  # int (alpha + beta t) trig(w t) dt, by parts
         beta = 3.0 / (tb - ta)

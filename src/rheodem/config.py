@@ -534,6 +534,14 @@ def _imposes_stress(flow: dict[str, Any]) -> bool:
 AUTO_HEUN_EVENTS_FLOWS = ("oscillatory", "steady")
 
 
+def dense_output_supported(integrator_type: str, scheme: str, adaptive: bool, kind: str) -> bool:
+    """Whether ``[output] sample_times = "interpolated"`` can run: the overdamped
+    ``heun_events`` scheme with adaptive steps in a rate-controlled flow of one segment
+    (``kind`` steady or oscillatory; not imposed stress, reversal or sequence)."""
+    return (integrator_type == "overdamped" and scheme == "heun_events" and adaptive
+            and kind in ("steady", "oscillatory"))
+
+
 def auto_scheme(kind: str, integrator_type: str = "overdamped", imposes_stress: bool = False) -> str:
     """What ``[integrator] scheme = "auto"`` resolves to: ``"heun_events"`` in oscillatory shear,
     in overdamped steady shear and under an imposed stress (``imposes_stress``: a stress flow,
@@ -560,9 +568,8 @@ def _resolve_scheme(cfg: dict[str, Any]) -> None:
             raise ConfigError("[integrator] adaptive: imposed stress needs adaptive steps (the step lands on "
                               "strains; a fixed dt cannot)")
     _check_threads(integ.get("threads"))
-    if cfg["output"]["sample_times"] == "interpolated" and not (
-            integ["type"] == "overdamped" and integ["scheme"] == "heun_events" and integ["adaptive"]
-            and kind in ("steady", "oscillatory")):
+    if cfg["output"]["sample_times"] == "interpolated" and not dense_output_supported(
+            integ["type"], integ["scheme"], integ["adaptive"], kind):
         raise ConfigError('[output] sample_times: "interpolated" needs the overdamped "heun_events" scheme with '
                           'adaptive steps in steady or oscillatory shear (rate-controlled, one segment); use '
                           '"exact" or "auto"')

@@ -76,15 +76,15 @@ _GL_W = (0.23692688505618928, 0.4786286704993663, 0.5688888888888887, 0.47862867
 
 
 @nb.njit(cache=True)
-def _stokes_integrals(acc, t_lo, t_hi, omega, fp, phi):
+def _stokes_integrals(acc, t_lo, t_hi, fp, phi):
     """The Stokes part of :func:`dense_integrals` in closed form (sums over a cycle exact to
     rounding: eta'_stokes = 1 + 2.5 phi): the rate ``A w cos(w (t - t0))`` times cos / sin(w t),
-    the differences written as products (no cancellation for short steps); steady shear
-    (``omega`` 0): the rate times the step."""
+    the differences written as products (no cancellation for short steps); steady shear: the
+    rate times the step (omega 0: the cos weight is 1)."""
     k = 1.0 + 2.5 * phi
     h = t_hi - t_lo
-    if omega == 0.0 or fp[F_CODE] != OSCILLATORY:
-        acc[0] += k * rate_at(fp, 0.5 * (t_lo + t_hi)) * (h if omega == 0.0 else 0.0)
+    if fp[F_CODE] != OSCILLATORY:
+        acc[0] += k * rate_at(fp, 0.5 * (t_lo + t_hi)) * h
         return
     amp = fp[F_AMP] * fp[F_OMEGA]
     w0 = fp[F_OMEGA] * fp[F_T0]
@@ -95,14 +95,15 @@ def _stokes_integrals(acc, t_lo, t_hi, omega, fp, phi):
 
 
 @nb.njit(cache=True)
-def dense_integrals(acc, ta, sa, tb, sb, t_lo, t_hi, omega, fp, volume, phi):
+def dense_integrals(acc, ta, sa, tb, sb, t_lo, t_hi, fp, volume, phi):
     """Add to ``acc`` (12: cos then sin, per contribution) the integrals over ``[t_lo, t_hi]``
     (inside ``[ta, tb]``) of ``Sxy_c(t) cos(omega t)`` and ``sin``, with ``Sxy_c`` linear in t
     between the solves at ``ta`` (pair sums ``sa``, (6, 3, 3), not divided by V) and ``tb``
     (``sb``); the Stokes part ``2 mu E_inf (1 + 2.5 phi)`` exactly from the flow's rate
-    (``fp``, :func:`_stokes_integrals`), as the kernels write it. ``omega`` is the flow's
-    (the weights' frequency; the closed form assumes it, so it is the flow's own in OS)."""
-    _stokes_integrals(acc, t_lo, t_hi, omega, fp, phi)
+    (``fp``, :func:`_stokes_integrals`), as the kernels write it; the weights' frequency is the
+    flow's, ``fp[F_OMEGA]``."""
+    _stokes_integrals(acc, t_lo, t_hi, fp, phi)
+    omega = fp[F_OMEGA]
     half = 0.5 * (t_hi - t_lo)
     mid = 0.5 * (t_hi + t_lo)
     span = tb - ta
@@ -119,9 +120,8 @@ def dense_integrals(acc, ta, sa, tb, sb, t_lo, t_hi, omega, fp, volume, phi):
 
 
 @nb.njit(cache=True)
-def dense_samples(samples, n_samples, dense, t, strain_total, step, stress, stats, sample_dt, eps_t, fp, volume,
-                  phi, omega, scratch):
-    """Dense output at the solve at ``t`` (pair-sum ``stress`` and ``stats`` of that solve):
+def dense_samples(samples, n_samples, dense, t, strain_total, stress, sample_dt, eps_t, fp, volume, phi, scratch):
+    """Dense output at the solve at ``t`` (pair-sum ``stress`` of that solve):
     the sample rows at the sample times strictly between the previous solve (``dense``,
     layout ``DN_*``) and ``t``, interpolated linearly in t (stresses, strain_total; strain and
     rate exact from the flow ``fp``; the statistics and step of the previous solve), each with
@@ -143,7 +143,7 @@ def dense_samples(samples, n_samples, dense, t, strain_total, step, stress, stat
         k += 1.0
         if ts <= ta + eps_t:
             continue
-        dense_integrals(acc, ta, sa, t, stress, t_lo, ts, omega, fp, volume, phi)
+        dense_integrals(acc, ta, sa, t, stress, t_lo, ts, fp, volume, phi)
         f = (ts - ta) / (t - ta)
         for a in range(6):
             for m in range(3):
@@ -159,7 +159,7 @@ def dense_samples(samples, n_samples, dense, t, strain_total, step, stress, stat
             acc[c] = 0.0
         n_samples += 1
         t_lo = ts
-    dense_integrals(acc, ta, sa, t, stress, t_lo, t, omega, fp, volume, phi)
+    dense_integrals(acc, ta, sa, t, stress, t_lo, t, fp, volume, phi)
     return n_samples
 
 

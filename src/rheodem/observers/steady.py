@@ -80,21 +80,17 @@ class SteadyStateMonitor:
         if self.dense:  # the rows' exact integrals over every step (dense output)
             ic = rows[:, D_COS:D_COS + 6].sum(axis=1)
             isn = rows[:, D_SIN:D_SIN + 6].sum(axis=1)
-            for t, a, b in zip(rows[:, 1], ic, isn):
-                self._acc[0] += a
-                self._acc[1] += b
-                if t > 0.0 and Schedule.on_grid(t, T):
-                    self.eta1.append(scale * self._acc[0])
-                    self.eta2.append(scale * self._acc[1])
-                    self._acc[:] = 0.0
-            return
-        for t, s in zip(rows[:, 1], sxy):
-            t0, s0 = self._last
-            if math.isfinite(t0):
-                h = 0.5 * (t - t0)
-                self._acc[0] += h * (s0 * math.cos(self.omega * t0) + s * math.cos(self.omega * t))
-                self._acc[1] += h * (s0 * math.sin(self.omega * t0) + s * math.sin(self.omega * t))
-            self._last[:] = (t, s)
+        for k, (t, s) in enumerate(zip(rows[:, 1], sxy)):
+            if self.dense:
+                self._acc[0] += ic[k]
+                self._acc[1] += isn[k]
+            else:  # the trapezoid from the previous row
+                t0, s0 = self._last
+                if math.isfinite(t0):
+                    h = 0.5 * (t - t0)
+                    self._acc[0] += h * (s0 * math.cos(self.omega * t0) + s * math.cos(self.omega * t))
+                    self._acc[1] += h * (s0 * math.sin(self.omega * t0) + s * math.sin(self.omega * t))
+                self._last[:] = (t, s)
             if t > 0.0 and Schedule.on_grid(t, T):
                 self.eta1.append(scale * self._acc[0])
                 self.eta2.append(scale * self._acc[1])

@@ -18,10 +18,10 @@ import numpy as np
 # (C_THREADS: the run's thread count; the pair kernels take their threaded paths above one)
 # (C_LAND: heun_events with dense output, ``[output] sample_times = "interpolated"``: the spacing
 # of the times steps land on -- cycle starts (OS), units of strain (SS) -- instead of every
-# sample time, 0 otherwise; C_OMEGA: the angular frequency of the dense output's integrals)
+# sample time, 0 otherwise)
 C_DISP, C_GAP, C_STRAIN, C_DT_MAX, C_DT_MIN, C_RTOL, C_MAXITER, C_HEUN, C_TOL, C_GAPTOL, C_THREADS = range(11)
-C_LAND, C_OMEGA = 11, 12
-N_CTL = 13
+C_LAND = 11
+N_CTL = 12
 # work counters accumulated by the kernels (the last three: imposed stress on a strain clock:
 # steps that landed on a sample strain, the extra solve pairs that took, and the largest
 # relative difference between the landing step and the step the springs were implicit over)

@@ -86,7 +86,7 @@ from rheodem.integrators.overdamped.assembly import (MODE_SLIDE, MODE_STICK, S_F
 from rheodem.integrators.overdamped.crossings import (crossing_weights, find_crossings, gap_error, list_gaps,
                                                       nonaffine_error)
 from rheodem.integrators.overdamped.control import (C_DT_MAX, C_DT_MIN, C_GAP, C_GAPTOL, C_LAND, C_MAXITER,
-                                                    C_OMEGA, C_RTOL, C_STRAIN, C_THREADS, C_TOL, SEG_C0, SEG_CLOCK,
+                                                    C_RTOL, C_STRAIN, C_THREADS, C_TOL, SEG_C0, SEG_CLOCK,
                                                     SEG_END_SAMPLE,
                                                     W_CROSSINGS, W_LAND_MISMATCH, W_LANDINGS, W_REBUILDS,
                                                     W_REJECTED, W_STEPS, clip_target_from, count_solve,
@@ -266,7 +266,6 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
     # dense output: steps land on the coarser grid (cycle starts, units of strain) only
     dense_mode = ctl[C_LAND] > 0.0
     land_dt = ctl[C_LAND] if dense_mode else sample_dt
-    omega = ctl[C_OMEGA]
     scratch = np.zeros((6, 3, 3))
     if not stressed:
         strain = strain_at(fp, t)
@@ -622,8 +621,8 @@ def advance_events(pos, U, unwrapped, radius, species, coef, prm, ctl, stokes_di
         if np.sqrt(m2) > max_na:
             max_na = np.sqrt(m2)
         if dense_mode:  # the rows between the last solve and this one, then this one's
-            n_samples = dense_samples(samples, n_samples, dense, t, strain_total, step, stress, stats, sample_dt,
-                                      eps_t, fp, volume, phi, omega, scratch)
+            n_samples = dense_samples(samples, n_samples, dense, t, strain_total, stress, sample_dt, eps_t, fp,
+                                      volume, phi, scratch)
             store_dense(dense, t, strain_total, step, stress, stats)
         if on_sample:
             sample_row(samples[n_samples], step, t, strain_solve, strain_total, rate, stress, stats, volume, phi)

@@ -26,10 +26,12 @@ from typing import Any
 
 import numpy as np
 
+from rheodem.config import dense_output_supported
 from rheodem.integrators.base import Integrator
 from rheodem.integrators.overdamped.control import (C_DISP, C_DT_MAX, C_DT_MIN, C_GAP, C_GAPTOL, C_HEUN,
-                                                    C_LAND, C_MAXITER, C_OMEGA, C_RTOL, C_STRAIN, C_THREADS, C_TOL,
-                                                    N_CTL, N_SEG, N_WORK, SEG_C0, SEG_CLOCK, SEG_END_SAMPLE, W_CROSSINGS, W_ITERS, W_LAND_MISMATCH,
+                                                    C_LAND, C_MAXITER, C_RTOL, C_STRAIN, C_THREADS, C_TOL, N_CTL,
+                                                    N_SEG, N_WORK, SEG_C0, SEG_CLOCK, SEG_END_SAMPLE, W_CROSSINGS,
+                                                    W_ITERS, W_LAND_MISMATCH,
                                                     W_LAND_SOLVES, W_LANDINGS, W_REBUILDS, W_REJECTED, W_RESID,
                                                     W_RESOLVES, W_SOLVES, W_STEPS, W_VIOL)
 from rheodem.integrators.overdamped.activity import InteractionRecord
@@ -55,13 +57,6 @@ DT_MAX_VISCOSITY = 1e4
 #: 9e-6 a per cycle from the affine path, with 2 intervals 4e-7); on the paper's OS case it
 #: never binds (steps per cycle the same for 1, 2 and 10).
 DENSE_MAX_SAMPLES = 2
-
-
-def dense_output_supported(scheme: str, segmented: bool, adaptive: bool) -> bool:
-    """Whether ``[output] sample_times = "interpolated"`` can run: heun_events with adaptive
-    steps in a rate-controlled flow of one segment (steady or oscillatory shear; ``segmented``:
-    a protocol of segments or an imposed stress)."""
-    return scheme == "heun_events" and adaptive and not segmented
 
 
 def on_sample_grid(t_stop: float, c0: float, sample_dt: float) -> float:
@@ -98,7 +93,7 @@ class OverdampedIntegrator(Integrator):
         mode = self.config.output.sample_times
         if mode == "auto":  # oscillatory shear only: in steady shear the samples force few steps
             mode = "interpolated" if schedule.oscillatory and dense_output_supported(
-                self.scheme, self._segmented or self._stressed, integ.adaptive) else "exact"
+                self.kind, self.scheme, integ.adaptive, self.config.flow.type) else "exact"
         self.sample_times = mode
         self._ctls = [self._control(integ, sg) for sg in segs] if self._segmented else [self._control(integ)]
         self.ctl = self._ctls[0]
@@ -148,9 +143,8 @@ class OverdampedIntegrator(Integrator):
         c[C_MAXITER] = integ.cg_max_iterations
         c[C_HEUN] = 0.0 if self.scheme == "euler" else 1.0
         c[C_THREADS] = self.threads
-        if seg is None and getattr(self, "sample_times", "exact") == "interpolated":
+        if seg is None and self.sample_times == "interpolated":
             c[C_LAND] = self.schedule.unit_time
-            c[C_OMEGA] = self.flow.omega if self.schedule.oscillatory else 0.0
             if integ.adaptive:
                 c[C_DT_MAX] = DENSE_MAX_SAMPLES * sdt
         return c
