@@ -175,7 +175,7 @@ def test_the_study_sweep_files_expand_and_keep_the_largest_rate():
 
     from rheodem.sweep.spec import load_sweep
     here = Path(__file__).resolve().parents[1] / "examples" / "threshold"
-    expected = {"threshold_repulsive": 33, "threshold_none": 33, "adhesive_long": 2, "steady_os_repulsive": 21,
+    expected = {"threshold_repulsive": 36, "threshold_none": 36, "adhesive_long": 2, "steady_os_repulsive": 21,
                 "steady_os_adhesive": 21, "steady_ss_repulsive": 21, "steady_ss_adhesive": 21}
     for name, count in expected.items():
         spec = load_sweep(here / f"{name}.toml")
@@ -208,6 +208,9 @@ def test_steady_fig2_points_count_only_steady_runs_and_fit_the_slope(tmp_path):
     lo, hi = f["power_law"]["slope_ci95"]
     assert lo < 0.1 < hi
     assert f["two_regime"]["preferred"] in ("power_law", "two_regime")
+    # the two-regime fit is made on the 20 counted runs (the capped one left out), its slope the law's
+    assert (f["two_regime"]["on"], f["two_regime"]["n"]) == ("runs", 20)
+    assert f["two_regime"]["estimate"]["slope"] == pytest.approx(0.1, abs=0.01)
     ss = steady_fits(steady_viscosity(rows, "repulsive", "steady"))
     assert abs(ss["power_law"]["slope"]) < 0.01 and ss["two_regime"]["preferred"] == "plateau"
     assert steady_viscosity(rows, "adhesive", "oscillatory") == []
@@ -232,3 +235,31 @@ def test_quiet_cycle_counts_from_the_last_burst():
     gap[35:37] = np.nan  # cycles without an activity row: left out, the cycle numbers kept
     c.activity["msd_y"] = _msd(gap)
     assert quiet_cycle(c) == 37
+
+
+def test_active_stationarity_sees_a_slow_drift_and_a_flat_plateau():
+    """The early window of a long active run against its last 50 cycles: a flat plateau gives no
+    change, a drift of 0.01 per cycle its slope and the change it accumulates; quiet and short
+    runs are left out."""
+    from rheodem.analysis.threshold import ActivityRelaxation
+    from rheodem.sweep.threshold_study import ThresholdCase, active_stationarity
+
+    def case(name, state, eta):
+        rel = ActivityRelaxation(state=state, cycles=eta.size, tau=1.0, tau_err=0.0, tau_censored=False,
+                                 f_first=1.0, f_last=1.0, f_last_err=0.0, d_yy=0.1, d_yy_err=0.01,
+                                 n_absorbing=math.nan, drift_steady=True)
+        return ThresholdCase(case=name, kind="repulsive", sr=0.01, gamma0=1.4, packing="random seed 1", phi=0.4,
+                             status="finished", stop_reason="steady", eta_prime=eta, eta_star=eta,
+                             contact_share=np.zeros(eta.size), relaxation=rel)
+
+    n = np.arange(1, 121, dtype=float)
+    rng = np.random.default_rng(0)
+    flat = 5.0 + rng.normal(0, 0.05, n.size)
+    drift = 5.0 + 0.01 * n
+    rows = active_stationarity([case("flat", "active", flat), case("drift", "active", drift),
+                                case("quiet", "quiet", flat), case("short", "active", flat[:40])])
+    by = {r["case"]: r for r in rows}
+    assert sorted(by) == ["drift", "flat"]
+    assert abs(by["flat"]["change"]) < 0.01 and abs(by["flat"]["slope"]) < 1e-3
+    assert by["drift"]["slope"] == pytest.approx(0.01, rel=1e-9)
+    assert by["drift"]["late"] - by["drift"]["early"] == pytest.approx(0.01 * (95.5 - 16), rel=1e-9)

@@ -198,3 +198,69 @@ def test_threshold_py_without_sweep_directories_rebuilds_the_committed_record(tm
     assert j["steady_fig2"]["points"] == old_json["steady_fig2"]["points"]
     kept = (out / "fig11_steady_viscosity.png").read_bytes()
     assert kept == (THRESHOLD / "results" / "fig11_steady_viscosity.png").read_bytes()
+
+
+def _steady_row(case: str, flow: str, seed: int, sr: float, eta: float, stop: str = "steady",
+                status: str = "finished") -> dict:
+    """A steady Fig. 2 sweep row (repulsive) as ``rheodem collect`` gives it."""
+    r = {"case": case, "status": status, "flow": flow, "packing": f"random seed {seed}", "repulsion.sr": sr,
+         "sr_repl": sr * 1.0000001, "repulsion_force": 0.01 / sr, "contact_number": 0.9, "steady": True}
+    if flow == "oscillatory":
+        r.update({"stop_reason": stop, "strain_amplitude": 2.0, "angular_frequency": 0.005, "n_cycles": 21.0,
+                  "eta_star": eta, "eta_star_err": 0.0123456789, "stop.drift.drift_bound": 0.031})
+    else:
+        r.update({"stop_reason": "end", "shear_rate": 0.01, "strain": 20.0, "eta_r": eta, "eta_r_err": 0.02})
+    return r
+
+
+def _steady_rows(shift: float = 0.0) -> list[dict]:
+    rng = np.random.default_rng(5)
+    return [_steady_row(f"{flow[:2]}{seed}{k}", flow, seed, sr, 7.0 + 0.3 * k + shift + rng.normal(0, 0.01),
+                        stop="cap" if (flow == "oscillatory" and seed == 3 and k == 0) else "steady")
+            for flow in ("oscillatory", "steady") for seed in (1, 2, 3) for k, sr in enumerate((1e-3, 1e-2, 1e-1, 1.0))]
+
+
+def test_steady_record_reads_back_as_the_rows_that_wrote_it(tmp_path):
+    """steady_runs.csv keeps what the points and fits need to the last bit: the points rebuilt
+    from it equal those of the sweep rows, per-packing values included."""
+    from rheodem.sweep.threshold_study import archived_steady_rows, steady_viscosity, write_steady_csv
+    rows = _steady_rows()
+    write_steady_csv(tmp_path / "steady_runs.csv", rows, {"os10": {"cpu_seconds": 431.5, "steps": 123000}})
+    back = archived_steady_rows(tmp_path / "steady_runs.csv")
+    assert len(back) == len(rows)
+    for flow in ("oscillatory", "steady"):
+        assert steady_viscosity(back, "repulsive", flow) == steady_viscosity(rows, "repulsive", flow)
+    pts = steady_viscosity(back, "repulsive", "oscillatory")
+    assert [p["packings"] for p in pts] == [2, 3, 3, 3]
+    assert [r["counted"] for r in pts[0]["runs"]] == [True, True, False]
+    by = {r["case"]: r for r in back}
+    assert by["os10"]["cpu_seconds"] == 431.5 and by["os20"]["cpu_seconds"] is None
+    assert by["st10"]["eta_star"] is None and by["st10"]["flow"] == "steady"
+
+
+def test_steady_section_merges_live_and_archived_runs_by_case(tmp_path, monkeypatch):
+    """A live sweep with a few steady runs does not drop the record's other runs: a finished live
+    run replaces its archived case, an unfinished one does not, new cases join."""
+    from rheodem.sweep.threshold_study import archived_steady_rows, write_steady_csv
+    th = _script()
+    write_steady_csv(tmp_path / "steady_runs.csv", _steady_rows())
+    archived = archived_steady_rows(tmp_path / "steady_runs.csv")
+    live = [_steady_row("os21", "oscillatory", 2, 1e-2, 9.5),                       # finished: replaces
+            _steady_row("os22", "oscillatory", 2, 1e-1, 1.0, stop=None, status="incomplete"),  # keeps archived
+            _steady_row("st43", "steady", 4, 1.0, 8.2)]                              # a new packing
+    monkeypatch.setattr(th, "collect_tables", lambda d: (live, CycleTable({"case": np.array([], dtype=object),
+                                                                            "n": np.array([], np.int64)})))
+    notes: list[str] = []
+    out = tmp_path / "out"
+    out.mkdir()
+    section, _, _ = th._steady_section([tmp_path / "live"], {"json": {}, "steady": archived}, out, None, notes)
+    assert section["runs"] == 25 and len(section["archived_runs"]) == 23
+    assert any("os22" in n and "incomplete" in n for n in notes)
+    os_pts = {round(p["sr"], 6): p for p in section["points"]["repulsive/oscillatory"]}
+    vals = {r["case"]: r["eta"] for r in os_pts[0.01]["runs"]}
+    assert vals["os21"] == 9.5 and vals["os11"] == pytest.approx(7.3, abs=0.05)
+    assert {r["case"]: r["eta"] for r in os_pts[0.1]["runs"]}["os22"] == pytest.approx(7.6, abs=0.05)
+    ss = {round(p["sr"], 6): p for p in section["points"]["repulsive/steady"]}
+    assert ss[1.0]["packings"] == 4
+    rewritten = archived_steady_rows(out / "steady_runs.csv")
+    assert len(rewritten) == 25 and (out / "fig11_steady_viscosity.png").exists()

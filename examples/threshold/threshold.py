@@ -27,10 +27,13 @@ and the sweep directories do not is carried forward:
   whose raw data is not present in ``archived_runs``;
 - without the adhesive long-run directory: its runs from ``adhesive_long_cycles.csv``, their
   saturation verdicts recomputed (Sr_attr, A and status from the archived ``threshold.json``);
-- the steady-state Fig. 2: per kind and flow without a live point, the archived points and
-  fits (``fig11_steady_viscosity.png`` is redrawn only when a live point is on it); the phase
-  map keeps the steady-state OS runs' points (stored in ``threshold.json`` since; a record
-  written before that keeps their states as counts, which are carried and not drawn).
+- the steady-state Fig. 2 runs (``steady_runs.csv``, a row per run): a live run replaces the
+  archived run of the same case hash unless it is unfinished and the archived one finished;
+  the points and fits are computed from the merged runs. A record written before
+  ``steady_runs.csv`` kept only the points and fits: they are carried per kind and flow
+  without a run. The phase map keeps the steady-state OS runs' points (in ``threshold.json``,
+  merged by case hash; a record written before those were stored keeps their states as
+  counts per kind, carried and not drawn until that kind has a run).
 
 Written to ``--out``:
 
@@ -42,12 +45,15 @@ Written to ``--out``:
   and the activity columns);
 - ``adhesive_long_cycles.csv``: the same for the adhesive long runs, every cycle;
 - ``threshold.json``: gamma_c per kind (bracket, share-of-packings crossing, onset fit with
-  its interval, relaxation exponents), the per-amplitude ensembles, the cost per cycle
+  its interval, relaxation exponents), the per-amplitude ensembles, the stationarity of the
+  long active runs (eta' of cycles 11-21 against the last 50), the cost per cycle
   against gamma0, the adhesive long runs' saturation verdicts, the phase-map counts, the
   superseded and archived runs;
-- ``fig8_threshold.png``, ``fig9_phase_map.png``, ``fig10_adhesive_long.png``, and with
-  ``--steady`` the steady-state Fig. 2 (``fig11_steady_viscosity.png``, its points and fits in
-  ``threshold.json``),
+- ``steady_runs.csv``: one row per steady Fig. 2 run (OS and SS): forces, Sr, |eta*| or
+  eta_r with errors, the drift test, the stress budget, contacts, cost;
+- ``fig8_threshold.png``, ``fig9_phase_map.png``, ``fig10_adhesive_long.png``, and the
+  steady-state Fig. 2 (``fig11_steady_viscosity.png``, its points, per-packing values and fits
+  in ``threshold.json``),
 
 and prints the tables of the README. Nothing is fitted toward the paper.
 """
@@ -70,10 +76,11 @@ from rheodem.analysis.saturation import Saturation
 from rheodem.figures.threshold import figure_phase_map, figure_steady_viscosity, figure_threshold
 from rheodem.sweep.collect import collect_tables
 from rheodem.sweep.series import load_tables
-from rheodem.sweep.tables import CycleTable
-from rheodem.sweep.threshold_study import (amplitude_table, archived_cases, archived_costs, cost_per_cycle,
-                                           estimate_threshold, phase_points, steady_fits, steady_viscosity,
-                                           threshold_cases, write_cases_csv, write_cycles_csv)
+from rheodem.sweep.tables import CycleTable, case_kind
+from rheodem.sweep.threshold_study import (active_stationarity, amplitude_table, archived_cases, archived_costs,
+                                           archived_steady_rows, cost_per_cycle, estimate_threshold, phase_points,
+                                           steady_fits, steady_viscosity, threshold_cases, write_cases_csv,
+                                           write_cycles_csv, write_steady_csv)
 from rheodem.sweep.threshold_study import fmt as _f
 
 HERE = Path(__file__).resolve().parent
@@ -252,7 +259,7 @@ def _keep_figure(archive_dir: Path | None, out_dir: Path, name: str) -> None:
 def _read_archive(d: Path | None) -> dict[str, Any]:
     """The study's record in ``d`` (an earlier ``--out``): its runs, their costs, threshold.json
     and the adhesive long runs' cycle rows, all read before anything is written."""
-    arch: dict[str, Any] = {"cases": [], "costs": {}, "json": {}, "adhesive": []}
+    arch: dict[str, Any] = {"cases": [], "costs": {}, "json": {}, "adhesive": [], "steady": []}
     if d is None:
         return arch
     cases_csv, cycles_csv = d / "threshold_cases.csv", d / "threshold_cycles.csv"
@@ -262,6 +269,8 @@ def _read_archive(d: Path | None) -> dict[str, Any]:
     if (d / "threshold.json").exists():
         arch["json"] = json.loads((d / "threshold.json").read_text())
     arch["adhesive"] = _read_csv(d / "adhesive_long_cycles.csv")
+    if (d / "steady_runs.csv").exists():
+        arch["steady"] = archived_steady_rows(d / "steady_runs.csv")
     return arch
 
 
@@ -291,51 +300,84 @@ def _fig2_points(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{k: (math.nan if v is None and k in ("sr", "eta", "err") else v) for k, v in p.items()} for p in points]
 
 
-def _steady_section(steady_dirs: list[Path], archived: dict[str, Any], out_dir: Path, archive_dir: Path | None,
+def _steady_rows(steady_dirs: list[Path], archived: list[dict[str, Any]], notes: list[str]
+                 ) -> tuple[list[dict[str, Any]], list, set[str]]:
+    """The steady Fig. 2 runs: the live sweep rows (and their cycle tables) and the archived
+    rows of ``steady_runs.csv`` whose case has no live row, or whose live row is unfinished
+    while the archived one finished. Returns (the rows, the live cycle tables, the hashes taken
+    from the record)."""
+    rows: list[dict[str, Any]] = []
+    tables = []
+    for d in steady_dirs:
+        rows_, t = collect_tables(d)
+        rows += rows_
+        tables.append(t)
+    live = {r["case"]: k for k, r in enumerate(rows)}
+    taken: set[str] = set()
+    for a in archived:
+        k = live.get(a["case"])
+        if k is None:
+            rows.append(a)
+        elif rows[k].get("status") != "finished" and a.get("status") == "finished":
+            notes.append(f"steady run {a['case']}: the archived finished run kept, "
+                         f"the live one is {rows[k].get('status')}")
+            rows[k] = a
+        else:
+            continue
+        taken.add(a["case"])
+    return rows, tables, taken
+
+
+def _steady_section(steady_dirs: list[Path], arch: dict[str, Any], out_dir: Path, archive_dir: Path | None,
                     notes: list[str]) -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, int]]:
-    """Fig. 2 in the steady state: per (kind, flow) the live points and fits when there are
-    any, else the archived ones; the phase-map points of the steady OS runs (live per kind
-    when there are any, else archived) and the counts of archived ones known only by state.
+    """Fig. 2 in the steady state, from the runs of :func:`_steady_rows` (written back to
+    ``steady_runs.csv``, their points and fits to threshold.json); per (kind, flow) without a
+    run, the points and fits of a record that predates ``steady_runs.csv``. The phase map's
+    steady OS points: the live runs', then the archived ones of other cases (by case hash); a
+    record of the old kind gave only counts per kind, carried while that kind has no run.
     Returns (the threshold.json section, the phase points, those counts)."""
-    pts: dict[tuple[str, str], list[dict[str, Any]]] = {k: [] for k in KEYS}
-    fits: dict[tuple[str, str], dict[str, Any]] = {}
-    g0: set[float] = set()
-    phase: dict[str, list[dict[str, Any]]] = {}
-    if steady_dirs:
-        stables = [collect_tables(d) for d in steady_dirs]
-        srows = [r for rows_, _ in stables for r in rows_]
-        by_kind: dict[str, list] = {}
-        for c in threshold_cases(srows, CycleTable.concat([t for _, t in stables])):
-            by_kind.setdefault(c.kind, []).append(c)
-        phase = {k: phase_points(v) for k, v in by_kind.items()}
-        pts = {(k, f): steady_viscosity(srows, k, f) for k, f in KEYS}
-        fits = {k: steady_fits(v) for k, v in pts.items()}
-        g0 = {float(r["strain_amplitude"]) for r in srows if r.get("flow") == "oscillatory"
-              and r.get("strain_amplitude") is not None}
-    live = {k for k, v in pts.items() if v}
-    old = archived.get("steady_fig2") or {}
+    old = arch["json"].get("steady_fig2") or {}
+    rows, tables, taken = _steady_rows(steady_dirs, arch["steady"], notes)
+    costs = case_costs(steady_dirs)
+    costs.update({r["case"]: {"cpu_seconds": r.get("cpu_seconds"), "steps": r.get("steps")} for r in rows
+                  if r["case"] in taken})
+    if rows:
+        write_steady_csv(out_dir / "steady_runs.csv", rows, costs)
+    pts = {(k, f): steady_viscosity(rows, k, f) for k, f in KEYS}
+    fits = {k: steady_fits(v) for k, v in pts.items()}
+    g0 = {float(r["strain_amplitude"]) for r in rows if r.get("flow") == "oscillatory"
+          and r.get("strain_amplitude") is not None}
     carried = []
     for k in KEYS:
         a = (old.get("points") or {}).get("/".join(k))
-        if k not in live and a:
+        if not pts[k] and a and not arch["steady"]:
             pts[k] = _fig2_points(a)
             fits[k] = (old.get("fits") or {}).get("/".join(k)) or steady_fits(pts[k])
             carried.append("/".join(k))
-        fits.setdefault(k, steady_fits(pts[k]))
     if carried:
         g0 |= set(old.get("gamma0") or [])
-        notes.append(f"steady Fig. 2 {', '.join(carried)}: archived points and fits"
-                     + ("" if live else ", figure kept"))
-    for kind, p in (old.get("phase_points") or {}).items():
-        phase.setdefault(kind, p)
-    counts = {kind: c for kind, c in (old.get("phase_counts") or {}).items() if kind not in phase}
-    section = {"gamma0": sorted(g0), "points": {"/".join(k): v for k, v in pts.items()},
+        notes.append(f"steady Fig. 2 {', '.join(carried)}: archived points and fits (a record without steady_runs.csv)")
+    if rows and len(taken) == len(rows):
+        notes.append(f"steady Fig. 2: all {len(rows)} runs from the record, figure kept")
+    phase: dict[str, list[dict[str, Any]]] = {}
+    if tables:
+        for c in threshold_cases([r for r in rows if r["case"] not in taken], CycleTable.concat(tables)):
+            phase.setdefault(c.kind, []).extend(phase_points([c]))
+    have = {p.get("case") for v in phase.values() for p in v}
+    for kind, ps in (old.get("phase_points") or {}).items():
+        phase.setdefault(kind, []).extend(p for p in ps if p.get("case") is None or p["case"] not in have)
+    os_kinds = {case_kind(r) for r in rows if r.get("flow") == "oscillatory"}
+    counts = {kind: c for kind, c in (old.get("phase_counts") or {}).items() if kind not in phase
+              and kind not in os_kinds}
+    cpu = [x.get("cpu_seconds") for x in costs.values() if x.get("cpu_seconds") is not None]
+    section = {"gamma0": sorted(g0), "runs": len(rows), "archived_runs": sorted(taken),
+               "cpu_hours": sum(cpu) / 3600.0, "points": {"/".join(k): v for k, v in pts.items()},
                "fits": {"/".join(k): v for k, v in fits.items()}, "phase_points": phase}
     if counts:
         section["phase_counts"] = counts
-    if live:
+    if any(r["case"] not in taken for r in rows):
         figure_steady_viscosity(pts, fits, out_dir / "fig11_steady_viscosity.png", min(g0) if len(g0) == 1 else None)
-    elif carried:
+    elif rows or carried:  # nothing live: the figure of the record stays
         _keep_figure(archive_dir, out_dir, "fig11_steady_viscosity.png")
     return section, [p for v in phase.values() for p in v], {s: n for c in counts.values() for s, n in c.items()}
 
@@ -428,6 +470,7 @@ def main() -> int:
     out: dict[str, Any] = {"threshold": est_d,
                            "amplitudes": {k: amplitude_table(cases, k) for k in ("repulsive", "none")},
                            "cost_per_cycle": cost_table,
+                           "active_stationarity": active_stationarity(cases),
                            "runs": len(cases), "superseded_runs": superseded, "archived_runs": archived_runs,
                            "finished": sum(c.status == "finished" for c in cases),
                            "cpu_hours": sum((x.get("cpu_seconds") or 0.0) for x in costs.values()) / 3600.0}
@@ -462,9 +505,8 @@ def main() -> int:
                          "left out")
         else:
             old_steady["phase_counts"] = legacy
-    if steady_dirs or old_steady is not None:
-        out["steady_fig2"], steady_pts, not_drawn = _steady_section(steady_dirs, arch["json"], args.out, archive_dir,
-                                                                    notes)
+    if steady_dirs or arch["steady"] or old_steady is not None:
+        out["steady_fig2"], steady_pts, not_drawn = _steady_section(steady_dirs, arch, args.out, archive_dir, notes)
     else:
         steady_pts, not_drawn = [], {}
     # the phase map: the threshold runs, the steady-state runs above gamma_c (their own OS
@@ -506,6 +548,12 @@ def _print(out: dict[str, Any], cases) -> None:
                   f"{_f(r['log10_tau'], '{:.2f}')} ({r['tau_censored']} censored) | "
                   + ",".join(str(q) if q is not None else f">{n}" for q, n in zip(r["quiet_cycle"], r["cycles"]))
                   + " |")
+    print("\nactive runs of 60+ cycles: eta' of cycles 11-21 against the last 50\n"
+          "| kind | gamma0 | packing | cycles | cycles 11-21 | last 50 | change | slope after 21 [1/cycle] |\n"
+          "|---|---|---|---|---|---|---|---|")
+    for r in out["active_stationarity"]:
+        print(f"| {r['kind']} | {r['gamma0']:g} | {r['packing']} | {r['cycles']} | {r['early']:.3f} ± {r['early_err']:.2g} | "
+              f"{r['late']:.3f} ± {r['late_err']:.2g} | {100 * r['change']:+.1f} % | {r['slope']:+.1e} |")
     print("\n| kind | gamma0 | runs | steps/cycle | CPU s/cycle | max overlap [a] |\n|---|---|---|---|---|---|")
     for r in out["cost_per_cycle"]:
         print(f"| {r['kind']} | {r['gamma0']:g} | {r['runs']} | {_f(r['steps_per_cycle'], '{:.0f}')} | "
@@ -515,7 +563,29 @@ def _print(out: dict[str, Any], cases) -> None:
         if pts:
             print(f"\nsteady Fig. 2 {key}: " + ", ".join(f"Sr {p['sr']:.3g}: {_f(p['eta'], '{:.3f}')} ± {_f(p['err'], '{:.2g}')} "
                                                    f"({p['packings']}/{p['of']})" for p in pts))
+            for p in pts:
+                print(f"   Sr {p['sr']:.3g}: " + "; ".join(
+                    f"{r['packing']}: {_f(r['eta'], '{:.3f}')} ± {_f(r['err'], '{:.2g}')}"
+                    + ("" if r["counted"] else f" (not counted: {r['stop_reason']})")
+                    + (f", drift bound {_f(r['drift_bound'], '{:.2g}')}/cycle" if r.get("drift_bound") is not None
+                       else "")
+                    + f", contacts {_f(r.get('contact_share'), '{:.2f}')}"
+                    + (f", D_yy {_f(r['d_yy'], '{:.2g}')}" if r.get("d_yy") is not None else "")
+                    for r in p.get("runs", [])))
             print(f"   power law {fit.get('power_law')}\n   two-regime {fit.get('two_regime')}")
+    sec = out.get("steady_fig2") or {}
+    for kind in ("repulsive", "adhesive"):
+        os_ = {json.dumps(p["key"], sort_keys=True): p for p in sec.get("points", {}).get(f"{kind}/oscillatory", [])}
+        ss_ = {json.dumps(p["key"], sort_keys=True): p for p in sec.get("points", {}).get(f"{kind}/steady", [])}
+        if not os_ and not ss_:
+            continue
+        print(f"\n| Sr ({kind}) | OS \\|eta*\\| (packings) | SS eta_r (packings) | OS / SS |\n|---|---|---|---|")
+        for key in sorted(set(os_) | set(ss_), key=lambda k: (os_.get(k) or ss_.get(k))["sr"]):
+            o, q = os_.get(key), ss_.get(key)
+            sr = (o or q)["sr"]
+            cell = (lambda p: f"{_f(p['eta'], '{:.2f}')} ± {_f(p['err'], '{:.2f}')} ({p['packings']})" if p else "–")
+            ratio = (o["eta"] / q["eta"]) if o and q and math.isfinite(o["eta"]) and math.isfinite(q["eta"]) else math.nan
+            print(f"| {sr:.3g} | {cell(o)} | {cell(q)} | {_f(ratio, '{:.2f}')} |")
     for r in out.get("adhesive_long", []):
         print(f"\nadhesive long, gamma0 {r['gamma0']}: {r['cycles']} cycles, {r['verdict']}; drift/cycle "
               f"{_f(r['drift_per_cycle'])} ± {_f(r['drift_err'])}; fit {r['fit']}; values {r['values_at']}")

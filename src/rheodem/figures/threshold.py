@@ -205,6 +205,7 @@ def figure_phase_map(points: Sequence[dict[str, Any]], out: str | Path,
                for s, m in _STATE_MARKER.items()]
     handles += [Line2D([], [], ls="--", color="k", lw=0.6, label="paper's γ0"),
                 Line2D([], [], lw=6, color="orange", alpha=0.3, label="experiment, rate-dependent (γ0 < 1)"),
+                Line2D([], [], lw=6, color="0.5", alpha=0.2, label="experiment, rate-independent (1 < γ0 ≤ 2)"),
                 Line2D([], [], lw=1.2, color="C0", label="γc (Sr_repl 1e-2)"),
                 Line2D([], [], lw=1.2, color="C3", label="γc (no repulsion)")]
     axes[0, 1].legend(handles=handles, fontsize=6, loc="upper right")
@@ -218,47 +219,76 @@ def figure_steady_viscosity(points: dict[tuple[str, str], Sequence[dict[str, Any
                             fits: dict[tuple[str, str], dict[str, Any]], out: str | Path,
                             gamma0: float | None = None) -> Path:
     """Fig. 2 in the steady state: per kind (panel), OS |eta*| (circles) and SS eta_r (black
-    squares) against Sr, ensemble means and standard errors over packings, the power-law fit
-    of each series and reference slopes +-1/5. ``points`` and ``fits``: keyed by (kind, flow),
-    from :func:`~rheodem.sweep.threshold_study.steady_viscosity` and
+    squares) against Sr, ensemble means and standard errors over packings (each packing's own
+    value as a small open marker), the fit of each series (the model the two-regime fit
+    prefers when there is one: plateau, power law or power law below Sr_crit and plateau
+    above; else the power law over the points) and reference slopes +-1/5. ``points`` and
+    ``fits``: keyed by (kind, flow), from
+    :func:`~rheodem.sweep.threshold_study.steady_viscosity` and
     :func:`~rheodem.sweep.threshold_study.steady_fits`."""
     kinds = [k for k in ("repulsive", "adhesive") if any(kk == k and pts for (kk, _), pts in points.items())]
     if not kinds:
         raise FigureError("no steady Fig. 2 point")
     fig, axes = _new_figure(len(kinds), width=5.4, height=4.4)
     for ax, kind, letter in zip(axes[0], kinds, "ab"):
+        anchor, x_hi = None, None
         for flow, style in (("oscillatory", dict(fmt="o", color="C0", ms=6)), ("steady", dict(fmt="s", color="k", ms=5))):
             pts = [p for p in points.get((kind, flow), []) if math.isfinite(p.get("sr", math.nan))]
             if not pts:
                 continue
             ok = [p for p in pts if math.isfinite(p["eta"])]
-            fit = (fits.get((kind, flow)) or {}).get("power_law") or {}
+            fit = fits.get((kind, flow)) or {}
+            pl = fit.get("power_law") or {}
+            tr = fit.get("two_regime") or {}
             lab = ("OS" + (f" γ0 = {gamma0:g}" if gamma0 else "") if flow == "oscillatory" else "SS")
-            if fit.get("slope") is not None:
-                lo, hi = fit["slope_ci95"]
-                lab += f": slope {fit['slope']:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+            est = tr.get("estimate") or {}
+            model = est.get("model")
+            if model in ("two_regime", "power_law"):
+                lo, hi = est["ci"]
+                lab += f": {model.replace('_', ' ')}, slope {est['slope']:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+                if model == "two_regime":
+                    lab += f", Sr_crit {tr['sr_crit']:.2g}"
+            elif model == "plateau":
+                lab += f": plateau {tr['plateau_value']:.2f} (preferred)"
+            elif pl.get("slope") is not None:
+                lo, hi = pl["slope_ci95"]
+                lab += f": slope {pl['slope']:+.3f} [{lo:+.3f}, {hi:+.3f}]"
             if ok:
                 ax.errorbar([p["sr"] for p in ok], [p["eta"] for p in ok],
                             yerr=[p["err"] if math.isfinite(p["err"]) else 0.0 for p in ok], ls="none", label=lab,
                             **style)
-            if fit.get("slope") is not None and ok:
-                xs = np.geomspace(min(p["sr"] for p in ok), max(p["sr"] for p in ok), 20)
-                ax.plot(xs, fit["prefactor"] * xs ** fit["slope"], "--", color=style["color"], lw=0.8)
+                runs = [r for p in ok for r in p.get("runs", ()) if r.get("counted") and r.get("sr")]
+                ax.plot([r["sr"] for r in runs], [r["eta"] for r in runs], style["fmt"], mfc="none",
+                        color=style["color"], ms=3, lw=0, alpha=0.6)
+                if anchor is None:
+                    anchor = ok[0]
+                x_hi = max(x_hi or 0.0, max(p["sr"] for p in ok))
+                xs = np.geomspace(min(p["sr"] for p in ok), max(p["sr"] for p in ok), 60)
+                if model == "plateau":
+                    ax.plot(xs, np.full(xs.size, tr["plateau_value"]), "--", color=style["color"], lw=0.8)
+                elif model == "two_regime":
+                    ax.plot(xs, tr["eta_plateau"] * np.minimum(xs / tr["sr_crit"], 1.0) ** tr["slope"], "--",
+                            color=style["color"], lw=0.8)
+                elif model == "power_law":
+                    ax.plot(xs, tr["power_law"]["prefactor"] * xs ** tr["power_law"]["slope"], "--",
+                            color=style["color"], lw=0.8)
+                elif pl.get("slope") is not None:
+                    ax.plot(xs, pl["prefactor"] * xs ** pl["slope"], "--", color=style["color"], lw=0.8)
             for p in pts:
                 if p["not_steady"]:
                     ax.annotate(f"{p['not_steady']} not steady", (p["sr"], p["eta"] if ok and math.isfinite(p["eta"])
                                                                    else ax.get_ylim()[0]), fontsize=5)
-        ref = [p for p in points.get((kind, "oscillatory"), []) if math.isfinite(p.get("eta", math.nan))]
-        if ref:
-            x0 = ref[0]["sr"]
-            y0 = ref[0]["eta"]
-            xs = np.geomspace(x0, x0 * 1e3, 10)
-            for s, ls in ((0.2, ":"), (-0.2, "-.")):
-                ax.plot(xs, y0 * (xs / x0) ** s, ls, color="0.5", lw=0.8, label=f"slope {s:+.1f} (paper: {'repulsive' if s > 0 else 'adhesive'})")
+        if anchor is not None:
+            x0, y0 = anchor["sr"], anchor["eta"]
+            xs = np.geomspace(x0, max(x_hi, x0 * 10.0), 10)  # over the data's range
+            for s_, ls in ((0.2, ":"), (-0.2, "-.")):
+                ax.plot(xs, y0 * (xs / x0) ** s_, ls, color="0.5", lw=0.8,
+                        label=f"slope {s_:+.1f} (paper: {'repulsive' if s_ > 0 else 'adhesive'})")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("Sr_repl" if kind == "repulsive" else "Sr_attr (measured)")
         ax.set_ylabel("|η*|_R (OS, steady active state), η_R (SS)")
-        ax.set_title(f"({letter}) {kind}, above γc: means over packings, drift test passed", fontsize=8)
+        ax.set_title(f"({letter}) {kind}, above γc: means over packings (open: each packing), drift test passed",
+                     fontsize=7)
         ax.legend(fontsize=6)
     return _save(fig, out)

@@ -11,6 +11,8 @@ record), numbers out; :mod:`rheodem.figures.threshold` draws them.
   contact share;
 - :func:`estimate_threshold`: :class:`rheodem.analysis.threshold.ThresholdEstimate` of the
   cases of one kind;
+- :func:`active_stationarity`: the early window of the active runs against their last 50
+  cycles (does a 21-cycle steady stop see the plateau of the diffusive state?);
 - :func:`amplitude_table`: per amplitude, the ensemble (mean, standard error over
   packings) of the last-window eta', |eta*|, contact share, active fraction and D_yy, and the states;
 - :func:`phase_points`: the runs of the (gamma0, Sr) phase map, from these cases, the
@@ -39,9 +41,10 @@ from rheodem.analysis.threshold import D_MIN, STATES, ActivityRelaxation, Thresh
 from rheodem.sweep.relaxation_study import packing_label
 from rheodem.sweep.series import _viscosity
 
-__all__ = ["ThresholdCase", "threshold_cases", "estimate_threshold", "amplitude_table", "quiet_cycle", "phase_points", "PHASES",
+__all__ = ["ThresholdCase", "threshold_cases", "active_stationarity", "estimate_threshold", "amplitude_table", "quiet_cycle", "phase_points", "PHASES",
            "steady_viscosity", "steady_fits", "write_cases_csv", "write_cycles_csv", "archived_cases", "archived_costs",
-           "cost_per_cycle", "fmt", "CASES_COLUMNS", "CYCLES_COLUMNS", "RECORD_ACTIVITY", "MISSING"]
+           "cost_per_cycle", "fmt", "CASES_COLUMNS", "CYCLES_COLUMNS", "RECORD_ACTIVITY", "MISSING",
+           "STEADY_COLUMNS", "write_steady_csv", "archived_steady_rows"]
 
 
 @dataclass
@@ -202,6 +205,32 @@ def amplitude_table(cases: Sequence[ThresholdCase], kind: str) -> list[dict[str,
 
 
 # ------------------------------------------------------------------ phase map
+def active_stationarity(cases: Sequence[ThresholdCase], early: tuple[int, int] = (11, 21), late: int = 50,
+                        min_cycles: int = 60) -> list[dict[str, Any]]:
+    """How well a steady stop on two 10-cycle windows sees the plateau of the diffusive state:
+    for every active run of at least ``min_cycles`` cycles, eta' over cycles ``early`` (the
+    window the 21-cycle steady stop ends on) against the last ``late`` cycles, and the
+    least-squares slope of eta' after the early window [per cycle]. Each row: case, kind,
+    gamma0, packing, cycles, ``early``/``late`` mean and standard error, ``change`` (late -
+    early, relative to late), ``slope``."""
+    out = []
+    for c in cases:
+        e = np.asarray(c.eta_prime, float)
+        if c.relaxation.state != "active" or e.size < min_cycles:
+            continue
+        n = np.arange(1, e.size + 1)
+        a = e[(n >= early[0]) & (n <= early[1])]
+        b = e[-late:]
+        after = n > early[1]
+        ok = after & np.isfinite(e)
+        out.append({"case": c.case, "kind": c.kind, "gamma0": c.gamma0, "packing": c.packing, "cycles": int(e.size),
+                    "early": float(np.nanmean(a)), "early_err": float(np.nanstd(a, ddof=1) / math.sqrt(a.size)),
+                    "late": float(np.nanmean(b)), "late_err": float(np.nanstd(b, ddof=1) / math.sqrt(b.size)),
+                    "change": float((np.nanmean(b) - np.nanmean(a)) / np.nanmean(b)),
+                    "slope": float(np.polyfit(n[ok], e[ok], 1)[0])})
+    return out
+
+
 #: States of the phase map: the threshold states, and for adhesive suspensions whether the
 #: viscosity still rises (aggregating) or holds a plateau (steady).
 PHASES = STATES + ("aggregating", "steady")
@@ -227,7 +256,8 @@ def phase_points(cases: Sequence[ThresholdCase] = (), law_rows: Sequence[dict[st
       ``aggregating`` when it reached its cap.
 
     Each point: ``panel`` ("repulsive" / "adhesive"), ``sr`` (None: no repulsion),
-    ``gamma0``, ``state`` (:data:`PHASES`), ``n_state`` [cycles], ``bound``, ``source``.
+    ``gamma0``, ``state`` (:data:`PHASES`), ``n_state`` [cycles], ``bound``, ``source``,
+    ``packing``, and for threshold cases ``case`` (the case hash: the record merges by it).
     """
     out: list[dict[str, Any]] = []
     for c in cases:
@@ -235,11 +265,11 @@ def phase_points(cases: Sequence[ThresholdCase] = (), law_rows: Sequence[dict[st
         if c.kind == "adhesive":
             st = "steady" if c.stop_reason == "steady" else "aggregating"
             out.append({"panel": "adhesive", "sr": c.sr, "gamma0": c.gamma0, "state": st, "n_state": float(r.cycles),
-                        "bound": st != "steady", "source": "threshold", "packing": c.packing})
+                        "bound": st != "steady", "source": "threshold", "packing": c.packing, "case": c.case})
         else:
             out.append({"panel": "repulsive", "sr": c.sr if c.kind == "repulsive" else None, "gamma0": c.gamma0,
                         "state": r.state, "n_state": r.n_state, "bound": bool(r.n_state_bound), "source": "threshold",
-                        "packing": c.packing})
+                        "packing": c.packing, "case": c.case})
     series = law_msd or {}
     for row in law_rows:
         st, n, bound = "relaxing", float(row["cycles"]), True
@@ -272,6 +302,12 @@ def phase_points(cases: Sequence[ThresholdCase] = (), law_rows: Sequence[dict[st
 _FORCE_KEYS = ("repulsion.sr", "repulsion.force", "attraction.hamaker")
 
 
+def _contact_share(row: dict[str, Any]) -> float | None:
+    """The contacts' share (normal + tangential) of a run's stress budget, or None."""
+    parts = [row.get(k) for k in ("budget.contact_normal", "budget.contact_tangential")]
+    return None if any(v is None for v in parts) else float(sum(parts))
+
+
 def steady_viscosity(rows: Sequence[dict[str, Any]], kind: str, flow: str) -> list[dict[str, Any]]:
     """The points of Fig. 2 in the steady state: per force level of one kind and flow, the
     ensemble over packings of |eta*| (OS) or eta_r (SS) and of the (measured) Sr.
@@ -283,7 +319,9 @@ def steady_viscosity(rows: Sequence[dict[str, Any]], kind: str, flow: str) -> li
 
     Each point: ``sr`` (mean over the counted packings), ``eta``, ``err`` (standard error over
     packings; with one packing the run's own plateau error), ``packings`` (counted), ``of``
-    (runs), ``not_steady`` (runs left out).
+    (runs), ``not_steady`` (runs left out), ``runs`` (per run: case, packing, eta, err, sr,
+    stop_reason, counted, the contacts' share of the stress, and in OS the drift test's bound
+    per cycle and the last cycle's D_yy = <dy^2>/2 [a^2 per cycle]).
     """
     from rheodem.sweep.tables import case_kind, relative_rate
 
@@ -302,6 +340,13 @@ def steady_viscosity(rows: Sequence[dict[str, Any]], kind: str, flow: str) -> li
                               "not_steady": len(rs) - len(ok), "eta": math.nan, "err": math.nan,
                               "sr": float(np.exp(np.mean(np.log([relative_rate(r) for r in rated])))) if rated
                               else math.nan}
+        pt["runs"] = [{"case": r.get("case"), "packing": r.get("packing"), "eta": _viscosity(r)[0],
+                       "err": _viscosity(r)[1], "sr": relative_rate(r), "stop_reason": r.get("stop_reason"),
+                       "counted": any(r is q for q in ok),
+                       "drift_bound": r.get("stop.drift.drift_bound") if flow == "oscillatory" else None,
+                       "d_yy": 0.5 * r["activity.last.msd_y"] if r.get("activity.last.msd_y") is not None else None,
+                       "contact_share": _contact_share(r)}
+                      for r in sorted(rs, key=lambda r: str(r.get("packing")))]
         if ok:
             eta = np.array([float(_viscosity(r)[0]) for r in ok])
             own = _viscosity(ok[0])[1]
@@ -314,9 +359,13 @@ def steady_viscosity(rows: Sequence[dict[str, Any]], kind: str, flow: str) -> li
 
 def steady_fits(points: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """The rate dependence of steady Fig. 2 points: a power law eta ~ Sr^s over all points
-    (slope, its 95 % interval), and the two-regime fit
+    (weighted by their ensemble errors; slope, its 95 % interval), and the two-regime fit
     (:class:`rheodem.analysis.regimes.TwoRegimeFit`: preferred model, slope with its
-    profile-likelihood interval, Sr_crit) when there are at least six points."""
+    profile-likelihood interval, Sr_crit) when there are at least six force levels. The
+    two-regime fit is made on the counted runs themselves (each packing at its own Sr,
+    unweighted: the scatter between packings is the error; each regime must hold twice the
+    most packings of a level, so that no regime is one level's packings), or on the points
+    when they carry no runs; ``on`` says which ("runs" / "points")."""
     from rheodem.analysis.regimes import TwoRegimeFit
     from rheodem.analysis.statistics import power_law_fit
 
@@ -334,15 +383,83 @@ def steady_fits(points: Sequence[dict[str, Any]]) -> dict[str, Any]:
                             "prefactor": pl.prefactor, "n": pl.n}
     except ValueError as exc:
         out["power_law"] = {"error": str(exc)}
+    runs = [(r["sr"], r["eta"]) for p in pts for r in p.get("runs", ())
+            if r.get("counted") and r.get("sr") and r.get("eta") is not None and math.isfinite(r["eta"])]
+    on_runs = len(runs) >= len(pts)
     if len(pts) >= 6:
         try:
-            f = TwoRegimeFit().compute(x, y, e if use_err else None)
+            if on_runs:  # each regime spans at least two force levels: not one level's packings
+                per_level = max(sum(1 for r in p.get("runs", ()) if r.get("counted")) for p in pts)
+                f = TwoRegimeFit(min_points_per_regime=2 * per_level).compute([a for a, _ in runs],
+                                                                               [b for _, b in runs])
+            else:
+                f = TwoRegimeFit().compute(x, y, e if use_err else None)
+            est = f.estimate()
             out["two_regime"] = {"preferred": f.preferred, "slope": f.slope, "slope_ci": list(f.slope_ci),
                                  "sr_crit": f.sr_crit, "sr_crit_ci": list(f.sr_crit_ci),
                                  "sr_crit_determined": f.sr_crit_determined, "eta_plateau": f.eta_plateau,
-                                 "akaike_weights": f.akaike_weights, "rate_dependent": f.rate_dependent}
+                                 "akaike_weights": f.akaike_weights, "rate_dependent": f.rate_dependent,
+                                 "on": "runs" if on_runs else "points", "n": len(runs) if on_runs else len(pts),
+                                 "estimate": {"model": est.model, "slope": est.slope, "err": est.err,
+                                              "ci": list(est.ci)},
+                                 "plateau_value": f.plateau_value,
+                                 "power_law": {"slope": f.power_law.slope, "prefactor": f.power_law.prefactor}}
         except ValueError as exc:
             out["two_regime"] = {"error": str(exc)}
+    return out
+
+
+#: The columns of ``steady_runs.csv``: one row per run of Fig. 2 in the steady state (OS and
+#: SS), what :func:`steady_viscosity` and the README's per-packing table read, so that the
+#: points and fits can be rebuilt when the sweep directories are gone.
+STEADY_COLUMNS = ("case", "status", "flow", "packing", "stop_reason", "steady") + _FORCE_KEYS + (
+    "sr_repl", "sr_attr", "repulsion_force", "attraction_force_at_contact", "strain_amplitude", "angular_frequency",
+    "shear_rate", "n_cycles", "strain", "discarded_strain", "eta_star", "eta_star_err", "eta_prime", "eta_prime_err",
+    "eta_double_prime", "eta_double_prime_err", "eta_r", "eta_r_err", "eta_r_slope", "eta_r_slope_err",
+    "stop.drift.drift", "stop.drift.drift_err", "stop.drift.drift_bound", "stop.drift.tau_lower_bound",
+    "budget.lubrication", "budget.contact_normal", "budget.contact_tangential", "budget.repulsion",
+    "budget.attraction", "contact_number", "median_gap", "largest_cluster_fraction", "activity.last.msd_y",
+    "activity.last.active_fraction", "cpu_seconds", "steps")
+#: The text columns of ``steady_runs.csv`` (the others are numbers).
+_STEADY_TEXT = frozenset({"case", "status", "flow", "packing", "stop_reason", "steady"})
+
+
+def write_steady_csv(path: str | Path, rows: Sequence[dict[str, Any]],
+                     costs: dict[str, dict[str, Any]] | None = None) -> Path:
+    """``steady_runs.csv``: the sweep rows of the steady Fig. 2 runs (:data:`STEADY_COLUMNS`;
+    ``cpu_seconds`` and ``steps`` from ``costs``, case hash -> record), sorted by flow, force
+    level and packing. Numbers are written with ``repr`` precision (they round-trip)."""
+    costs = costs or {}
+    path = Path(path)
+
+    def cell(r: dict[str, Any], k: str) -> str:
+        v = (costs.get(r["case"]) or {}).get(k) if k in ("cpu_seconds", "steps") else r.get(k)
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return ""
+        return str(v) if k in _STEADY_TEXT else repr(float(v))
+
+    def order(r: dict[str, Any]) -> tuple:
+        return (str(r.get("flow")), tuple(-1.0 if r.get(k) is None else float(r[k]) for k in _FORCE_KEYS),
+                str(r.get("packing")))
+
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(STEADY_COLUMNS)
+        for r in sorted(rows, key=order):
+            w.writerow([cell(r, k) for k in STEADY_COLUMNS])
+    return path
+
+
+def archived_steady_rows(path: str | Path) -> list[dict[str, Any]]:
+    """The rows of ``steady_runs.csv`` (:func:`write_steady_csv`) as sweep rows: empty cells
+    None, numbers float, the text columns as written."""
+    out = []
+    for r in _read_record(path):
+        row: dict[str, Any] = {}
+        for k in STEADY_COLUMNS:
+            v = _cell(r.get(k))
+            row[k] = v if v is None or k in _STEADY_TEXT else float(v)
+        out.append(row)
     return out
 
 
