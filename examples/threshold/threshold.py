@@ -357,7 +357,8 @@ def _steady_section(steady_dirs: list[Path], arch: dict[str, Any], out_dir: Path
     if carried:
         g0 |= set(old.get("gamma0") or [])
         notes.append(f"steady Fig. 2 {', '.join(carried)}: archived points and fits (a record without steady_runs.csv)")
-    if rows and len(taken) == len(rows):
+    live = any(r["case"] not in taken for r in rows)
+    if rows and not live:
         notes.append(f"steady Fig. 2: all {len(rows)} runs from the record, figure kept")
     phase: dict[str, list[dict[str, Any]]] = {}
     if tables:
@@ -375,7 +376,7 @@ def _steady_section(steady_dirs: list[Path], arch: dict[str, Any], out_dir: Path
                "fits": {"/".join(k): v for k, v in fits.items()}, "phase_points": phase}
     if counts:
         section["phase_counts"] = counts
-    if any(r["case"] not in taken for r in rows):
+    if live:
         figure_steady_viscosity(pts, fits, out_dir / "fig11_steady_viscosity.png", min(g0) if len(g0) == 1 else None)
     elif rows or carried:  # nothing live: the figure of the record stays
         _keep_figure(archive_dir, out_dir, "fig11_steady_viscosity.png")

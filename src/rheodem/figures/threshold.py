@@ -215,6 +215,30 @@ def figure_phase_map(points: Sequence[dict[str, Any]], out: str | Path,
     return _save(fig, out)
 
 
+def _fit_curve(fit: dict[str, Any]):
+    """(legend text, eta(Sr) or None) of a series' fit from
+    :func:`~rheodem.sweep.threshold_study.steady_fits`: the model the two-regime fit prefers
+    when there is one, else the power law over the points."""
+    tr = fit.get("two_regime") or {}
+    est = tr.get("estimate") or {}
+    model = est.get("model")
+    if model == "plateau":
+        return f": plateau {tr['plateau_value']:.2f} (preferred)", lambda x: np.full(np.size(x), tr["plateau_value"])
+    if model in ("two_regime", "power_law"):
+        lo, hi = est["ci"]
+        text = f": {model.replace('_', ' ')}, slope {est['slope']:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+        if model == "two_regime":
+            return (text + f", Sr_crit {tr['sr_crit']:.2g}",
+                    lambda x: tr["eta_plateau"] * np.minimum(x / tr["sr_crit"], 1.0) ** tr["slope"])
+        return text, lambda x: tr["power_law"]["prefactor"] * x ** tr["power_law"]["slope"]
+    pl = fit.get("power_law") or {}
+    if pl.get("slope") is None:
+        return "", None
+    lo, hi = pl["slope_ci95"]
+    return (f": slope {pl['slope']:+.3f} [{lo:+.3f}, {hi:+.3f}]",
+            lambda x: pl["prefactor"] * x ** pl["slope"])
+
+
 def figure_steady_viscosity(points: dict[tuple[str, str], Sequence[dict[str, Any]]],
                             fits: dict[tuple[str, str], dict[str, Any]], out: str | Path,
                             gamma0: float | None = None) -> Path:
@@ -237,22 +261,8 @@ def figure_steady_viscosity(points: dict[tuple[str, str], Sequence[dict[str, Any
             if not pts:
                 continue
             ok = [p for p in pts if math.isfinite(p["eta"])]
-            fit = fits.get((kind, flow)) or {}
-            pl = fit.get("power_law") or {}
-            tr = fit.get("two_regime") or {}
-            lab = ("OS" + (f" γ0 = {gamma0:g}" if gamma0 else "") if flow == "oscillatory" else "SS")
-            est = tr.get("estimate") or {}
-            model = est.get("model")
-            if model in ("two_regime", "power_law"):
-                lo, hi = est["ci"]
-                lab += f": {model.replace('_', ' ')}, slope {est['slope']:+.3f} [{lo:+.3f}, {hi:+.3f}]"
-                if model == "two_regime":
-                    lab += f", Sr_crit {tr['sr_crit']:.2g}"
-            elif model == "plateau":
-                lab += f": plateau {tr['plateau_value']:.2f} (preferred)"
-            elif pl.get("slope") is not None:
-                lo, hi = pl["slope_ci95"]
-                lab += f": slope {pl['slope']:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+            text, curve = _fit_curve(fits.get((kind, flow)) or {})
+            lab = ("OS" + (f" γ0 = {gamma0:g}" if gamma0 else "") if flow == "oscillatory" else "SS") + text
             if ok:
                 ax.errorbar([p["sr"] for p in ok], [p["eta"] for p in ok],
                             yerr=[p["err"] if math.isfinite(p["err"]) else 0.0 for p in ok], ls="none", label=lab,
@@ -263,17 +273,9 @@ def figure_steady_viscosity(points: dict[tuple[str, str], Sequence[dict[str, Any
                 if anchor is None:
                     anchor = ok[0]
                 x_hi = max(x_hi or 0.0, max(p["sr"] for p in ok))
-                xs = np.geomspace(min(p["sr"] for p in ok), max(p["sr"] for p in ok), 60)
-                if model == "plateau":
-                    ax.plot(xs, np.full(xs.size, tr["plateau_value"]), "--", color=style["color"], lw=0.8)
-                elif model == "two_regime":
-                    ax.plot(xs, tr["eta_plateau"] * np.minimum(xs / tr["sr_crit"], 1.0) ** tr["slope"], "--",
-                            color=style["color"], lw=0.8)
-                elif model == "power_law":
-                    ax.plot(xs, tr["power_law"]["prefactor"] * xs ** tr["power_law"]["slope"], "--",
-                            color=style["color"], lw=0.8)
-                elif pl.get("slope") is not None:
-                    ax.plot(xs, pl["prefactor"] * xs ** pl["slope"], "--", color=style["color"], lw=0.8)
+                if curve is not None:
+                    xs = np.geomspace(min(p["sr"] for p in ok), max(p["sr"] for p in ok), 60)
+                    ax.plot(xs, curve(xs), "--", color=style["color"], lw=0.8)
             for p in pts:
                 if p["not_steady"]:
                     ax.annotate(f"{p['not_steady']} not steady", (p["sr"], p["eta"] if ok and math.isfinite(p["eta"])

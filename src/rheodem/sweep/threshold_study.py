@@ -204,7 +204,6 @@ def amplitude_table(cases: Sequence[ThresholdCase], kind: str) -> list[dict[str,
     return out
 
 
-# ------------------------------------------------------------------ phase map
 def active_stationarity(cases: Sequence[ThresholdCase], early: tuple[int, int] = (11, 21), late: int = 50,
                         min_cycles: int = 60) -> list[dict[str, Any]]:
     """How well a steady stop on two 10-cycle windows sees the plateau of the diffusive state:
@@ -231,6 +230,7 @@ def active_stationarity(cases: Sequence[ThresholdCase], early: tuple[int, int] =
     return out
 
 
+# ------------------------------------------------------------------ phase map
 #: States of the phase map: the threshold states, and for adhesive suspensions whether the
 #: viscosity still rises (aggregating) or holds a plateau (steady).
 PHASES = STATES + ("aggregating", "steady")
@@ -389,7 +389,7 @@ def steady_fits(points: Sequence[dict[str, Any]]) -> dict[str, Any]:
     if len(pts) >= 6:
         try:
             if on_runs:  # each regime spans at least two force levels: not one level's packings
-                per_level = max(sum(1 for r in p.get("runs", ()) if r.get("counted")) for p in pts)
+                per_level = max(p["packings"] for p in pts)
                 f = TwoRegimeFit(min_points_per_regime=2 * per_level).compute([a for a, _ in runs],
                                                                                [b for _, b in runs])
             else:
