@@ -1,6 +1,6 @@
 """The reversibility-threshold analysis against synthetic activity series with known answers:
 an absorbing decay, a decay to a steady active fraction, a run stopped on the way, and
-gamma_c, its bracket and the relaxation exponents from an ensemble built on a known law."""
+gamma_c, its bracket and the relaxation-time law from ensembles built on known laws."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from rheodem.analysis.threshold import ThresholdEstimate, activity_relaxation
+from rheodem.analysis.threshold import RelaxationLaw, ThresholdEstimate, activity_relaxation
 from rheodem.sweep.threshold_study import (ThresholdCase, amplitude_table, estimate_threshold, phase_points,
-                                           quiet_cycle)
+                                           quiet_cycle, relaxation_law, relaxation_times)
 
 
 def _msd(d):
@@ -61,19 +61,18 @@ def test_bad_rows_are_refused():
     with pytest.raises(ValueError, match="msd_y"):
         activity_relaxation([1, 2], [0.1], "cap")
     with pytest.raises(ValueError, match="unknown state"):
-        ThresholdEstimate().compute([1.0], ["a"], ["steady"], [0.1], [1.0], [False])
+        ThresholdEstimate().compute([1.0], ["a"], ["steady"], [0.1])
 
 
-def _ensemble(gc=1.2, beta=1.0, nu=1.3, packings=4, noise=0.005, seed=2):
+def _ensemble(gc=1.2, beta=1.0, packings=4, noise=0.005, seed=2):
     rng = np.random.default_rng(seed)
     rows = []
     for p in range(packings):
         for g in (0.2, 0.5, 0.8, 1.6, 2.0, 2.5, 3.0):
-            tau = 20.0 * abs(g - gc) ** -nu * math.exp(rng.normal(0, 0.05))
             if g < gc:
-                rows.append((g, f"seed {p}", "absorbing", 0.0, tau, False))
+                rows.append((g, f"seed {p}", "absorbing", 0.0))
             else:
-                rows.append((g, f"seed {p}", "active", 0.5 * (g - gc) ** beta + rng.normal(0, noise), tau, False))
+                rows.append((g, f"seed {p}", "active", 0.5 * (g - gc) ** beta + rng.normal(0, noise)))
     return [np.array(c) if k not in (1, 2) else np.array(c, dtype=object) for k, c in enumerate(zip(*rows))]
 
 
@@ -87,10 +86,115 @@ def test_threshold_from_a_known_onset_law():
     lo, hi = t.gamma_c_ci
     assert lo <= 1.2 <= hi and hi - lo < 0.3
     assert t.gamma_c_packings is not None
-    ex = t.exponents
-    assert ex["below"]["nu"] == pytest.approx(1.3, abs=0.25) and ex["above"]["nu"] == pytest.approx(1.3, abs=0.25)
     d = t.to_dict()
     assert d["packings"] == 4 and [r["gamma0"] for r in d["table"]] == [0.2, 0.5, 0.8, 1.6, 2.0, 2.5, 3.0]
+
+
+def test_onset_fit_pinned_at_a_reversible_amplitude_cuts_the_interval_there():
+    """Active runs whose line extrapolates below 1.2, where every packing is quiet: the fit sits
+    at the bracket's end and says so; gamma_c is then the middle of the reversible bracket (1.2
+    to the first amplitude with no reversible packing), and its interval that bracket."""
+    g, st, d = [], [], []
+    for seed in range(3):
+        g += [1.0, 1.2, 1.3, 1.5, 2.0, 3.0]
+        st += ["quiet", "quiet", "active", "active", "active", "active"]
+        d += [0.0, 0.0] + [0.5 * (x - 1.0) + 0.002 * seed for x in (1.3, 1.5, 2.0, 3.0)]
+    pk = np.array([f"seed {k // 6}" for k in range(len(g))], dtype=object)
+    t = ThresholdEstimate(n_bootstrap=0).compute(np.array(g), pk, np.array(st, dtype=object), np.array(d))
+    assert t.bracket == (1.2, 1.3)
+    assert t.onset["pinned"] and t.onset["gamma_c"] == pytest.approx(1.2)
+    assert t.bracket_reversible == (1.2, 1.3) and t.gamma_c == pytest.approx(1.25)
+    assert t.gamma_c_ci == (1.2, 1.3)
+    # a packing still relaxing at 1.25, the others active: no packing reversible there, so the
+    # reversible bracket closes at 1.25 while the all-active bracket stays at 1.3
+    g2, st2, d2 = g + [1.25] * 3, st + ["relaxing", "active", "active"], d + [0.02, 0.03, 0.03]
+    pk2 = np.concatenate([pk, np.array(["seed 0", "seed 1", "seed 2"], dtype=object)])
+    t2 = ThresholdEstimate(n_bootstrap=0).compute(np.array(g2), pk2, np.array(st2, dtype=object), np.array(d2))
+    assert t2.bracket == (1.2, 1.3) and t2.bracket_reversible == (1.2, 1.25)
+    assert t2.onset["pinned"] and t2.gamma_c == pytest.approx(1.225) and t2.gamma_c_ci == (1.2, 1.25)
+    free = ThresholdEstimate(n_bootstrap=0).compute(*_ensemble())
+    assert not free.onset["pinned"]
+
+
+def _law_rows(gc=1.2, nu=1.3, seed=0, spread=0.1):
+    """Per-amplitude times tau = 5 |gamma0 - gamma_c|^-nu with a scatter of ``spread`` in ln tau."""
+    rng = np.random.default_rng(seed)
+    amps = (0.6, 0.8, 1.0, 1.1, 1.3, 1.4, 1.6, 2.0)
+    tau = [5.0 * abs(a - gc) ** -nu * math.exp(rng.normal(0, spread)) for a in amps]
+    return list(amps), ["below" if a < gc else "above" for a in amps], tau
+
+
+def test_relaxation_law_recovers_nu_on_both_sides_at_its_level():
+    """nu = 1.3 on both sides, 4 amplitudes each: the estimate is close, and over 200 synthetic
+    sets the 95 % interval holds the true exponent in 90-99 % of them."""
+    g, side, tau = _law_rows()
+    law = RelaxationLaw().compute(g, side, tau, np.full(8, np.nan), np.zeros(8, bool), 1.2, (1.15, 1.25))
+    for s in ("below", "above"):
+        f = law.fits[s]
+        assert f["nu"] == pytest.approx(1.3, abs=0.15) and f["dof"] == 2 and len(f["amplitudes"]) == 4
+        assert f["nu_ci"][0] < 1.3 < f["nu_ci"][1]
+    # gamma_c at the ends of its interval: the same fit about the other gamma_c
+    lo, hi = law.nu_at_gamma_c_ends["below"]
+    assert lo == pytest.approx(RelaxationLaw().compute(g, side, tau, np.full(8, np.nan), np.zeros(8, bool), 1.15)
+                               .fits["below"]["nu"])
+    assert lo < law.fits["below"]["nu"] < hi  # a gamma_c further from the amplitudes flattens the law
+    for s in ("below", "above"):  # gamma_c free as well: both come back from four amplitudes
+        j = law.joint[s]
+        assert j["dof"] == 1 and j["gamma_c"] == pytest.approx(1.2, abs=3 * j["gamma_c_err"] + 0.02)
+        assert j["nu"] == pytest.approx(1.3, abs=3 * j["nu_err"] + 0.1)
+    hits = 0
+    for seed in range(200):
+        g, side, tau = _law_rows(seed=seed)
+        lo, hi = RelaxationLaw().compute(g, side, tau, np.full(8, np.nan), np.zeros(8, bool), 1.2).fits["above"]["nu_ci"]
+        hits += lo <= 1.3 <= hi
+    assert 180 <= hits <= 198
+
+
+def test_relaxation_law_leaves_out_bounds_and_the_amplitude_at_gamma_c():
+    g = [1.0, 1.1, 1.2, 1.3, 1.4, 1.5]
+    side = ["below", "below", "below", "above", "above", "above"]
+    tau = [6.0, 8.0, 15.0, 2.2, 3.1, 1.0]
+    bound = [False, False, False, False, False, True]
+    law = RelaxationLaw().compute(g, side, tau, np.full(6, np.nan), bound, 1.2)  # a gamma_c pinned at 1.2
+    below, above = law.fits["below"], law.fits["above"]
+    assert below["amplitudes"] == [1.0, 1.1] and below["dof"] == 0 and below["nu_ci"] is None
+    assert below["nu"] == pytest.approx(math.log(8 / 6) / math.log(0.2 / 0.1))  # the line through two points
+    assert above["amplitudes"] == [1.3, 1.4]
+    assert [p["used"] for p in law.points] == [True, True, False, True, True, False]
+    assert law.nu_at_gamma_c_ends == {"below": [], "above": []}
+    assert law.joint == {"below": None, "above": None}  # two amplitudes a side: gamma_c cannot be freed
+    with pytest.raises(ValueError, match="unknown side"):
+        RelaxationLaw().compute([1.0], ["left"], [1.0], [np.nan], [False], 1.2)
+    with pytest.raises(ValueError, match="gamma_c"):
+        RelaxationLaw().compute([1.0], ["below"], [1.0], [np.nan], [False], float("nan"))
+
+
+def test_relaxation_times_from_runs_quiet_and_active():
+    """Below: the geometric mean of the packings' times to the quiet state; above: the approach
+    of the mean D_yy to its plateau (tau 4 cycles); a relaxing packing makes the amplitude's time
+    a bound; quiet from the start is below resolution."""
+    n = np.arange(1, 121, dtype=float)
+    rng = np.random.default_rng(5)
+    cases = []
+    for seed, t in zip((1, 2, 3), (5.0, 10.0, 20.0)):  # quiet when 0.2 exp(-(n-1)/t) < 1e-2
+        cases.append(_case("repulsive", 1.0, seed, 0.2 * np.exp(-(n - 1) / t), "steady"))
+        cases.append(_case("repulsive", 1.5, seed, 0.2 + 0.3 * np.exp(-(n - 1) / 4.0) + rng.normal(0, 0.005, n.size),
+                           "steady"))
+        cases.append(_case("repulsive", 0.2, seed, np.full(n.size, 1e-5), "steady"))
+    cases.append(_case("repulsive", 1.2, 1, 0.2 * np.exp(-(n - 1) / 8.0), "steady"))
+    cases.append(_case("repulsive", 1.2, 2, 0.05 + 0.2 * np.exp(-(n - 1) / 300.0), "cap"))  # still falling: relaxing
+    rows = {(r["gamma0"], r["side"]): r for r in relaxation_times(cases, "repulsive")}
+    q = [quiet_cycle(c) for c in cases if c.gamma0 == 1.0]
+    assert rows[1.0, "below"]["times"] == q and not rows[1.0, "below"]["bound"]
+    assert rows[1.0, "below"]["tau"] == pytest.approx(math.exp(np.mean(np.log(q))))
+    assert rows[1.5, "above"]["tau"] == pytest.approx(4.0, rel=0.1) and not rows[1.5, "above"]["bound"]
+    assert rows[1.5, "above"]["d_plateau"] == pytest.approx(0.2, abs=0.01)
+    assert rows[0.2, "below"]["tau"] is None and rows[0.2, "below"]["bound"]
+    assert rows[1.2, "below"]["bound"] and rows[1.2, "below"]["undecided"] == 1
+    est = estimate_threshold(cases, "repulsive")
+    law = relaxation_law(cases, "repulsive", est)
+    assert law["gamma_c"] == est.gamma_c and len(law["times"]) == len(law["points"]) == 4
+    assert relaxation_law(cases, "none", estimate_threshold(cases, "none")) is None
 
 
 def test_interval_covers_the_true_threshold_at_its_level():
@@ -106,14 +210,14 @@ def test_one_packing_has_no_interval_and_two_amplitudes_extrapolate_a_line():
     g = np.array([0.5, 1.0, 2.0, 3.0])
     st = np.array(["quiet", "relaxing", "active", "active"], dtype=object)
     t = ThresholdEstimate().compute(g, np.array(["seed 1"] * 4, dtype=object), st,
-                                    np.array([0.0, 0.2, 0.4, 0.8]), np.full(4, 10.0), np.zeros(4, bool))
+                                    np.array([0.0, 0.2, 0.4, 0.8]))
     assert t.bracket == (0.5, 2.0) and t.gamma_c_ci is None
     assert t.onset["beta_fixed"] and t.gamma_c == pytest.approx(1.0)  # 0.4 (g - 1.0): f = 0 at 1.0
     assert t.onset_in_bracket
     # a reversible run at 1.2, above the line's root: the bracket's middle is used instead
     st2 = np.array(["quiet", "quiet", "active", "active"], dtype=object)
     t2 = ThresholdEstimate().compute(np.array([0.5, 1.2, 2.0, 3.0]), np.array(["seed 1"] * 4, dtype=object), st2,
-                                     np.array([0.0, 0.0, 0.4, 0.8]), np.full(4, 10.0), np.zeros(4, bool))
+                                     np.array([0.0, 0.0, 0.4, 0.8]))
     assert t2.bracket == (1.2, 2.0) and t2.onset_in_bracket is False and t2.gamma_c == pytest.approx(1.6)
 
 
@@ -175,7 +279,8 @@ def test_the_study_sweep_files_expand_and_keep_the_largest_rate():
 
     from rheodem.sweep.spec import load_sweep
     here = Path(__file__).resolve().parents[1] / "examples" / "threshold"
-    expected = {"threshold_repulsive": 36, "threshold_none": 36, "adhesive_long": 2, "steady_os_repulsive": 21,
+    expected = {"threshold_repulsive": 36, "threshold_none": 36, "threshold_repulsive_long": 18,
+                "threshold_none_long": 15, "adhesive_long": 2, "steady_os_repulsive": 21,
                 "steady_os_adhesive": 21, "steady_ss_repulsive": 21, "steady_ss_adhesive": 21}
     for name, count in expected.items():
         spec = load_sweep(here / f"{name}.toml")

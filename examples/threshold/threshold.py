@@ -79,8 +79,8 @@ from rheodem.sweep.series import load_tables
 from rheodem.sweep.tables import CycleTable, case_kind
 from rheodem.sweep.threshold_study import (active_stationarity, amplitude_table, archived_cases, archived_costs,
                                            archived_steady_rows, cost_per_cycle, estimate_threshold, phase_points,
-                                           steady_fits, steady_viscosity, threshold_cases, write_cases_csv,
-                                           write_cycles_csv, write_steady_csv)
+                                           relaxation_law, steady_fits, steady_viscosity, threshold_cases,
+                                           write_cases_csv, write_cycles_csv, write_steady_csv)
 from rheodem.sweep.threshold_study import fmt as _f
 
 HERE = Path(__file__).resolve().parent
@@ -471,6 +471,7 @@ def main() -> int:
     out: dict[str, Any] = {"threshold": est_d,
                            "amplitudes": {k: amplitude_table(cases, k) for k in ("repulsive", "none")},
                            "cost_per_cycle": cost_table,
+                           "relaxation_law": {k: relaxation_law(cases, k, est[k]) for k in ("repulsive", "none")},
                            "active_stationarity": active_stationarity(cases),
                            "runs": len(cases), "superseded_runs": superseded, "archived_runs": archived_runs,
                            "finished": sum(c.status == "finished" for c in cases),
@@ -538,7 +539,7 @@ def _print(out: dict[str, Any], cases) -> None:
             continue
         print(f"\n## {kind}: gamma_c = {_f(t['gamma_c'])}  interval {t['gamma_c_ci']}  bracket {t['bracket']}  "
               f"share-1/2 crossing {_f(t['gamma_half'])}  packings {t['packings']}")
-        print(f"   onset fit {t['onset']}\n   exponents {t['exponents']}")
+        print(f"   onset fit {t['onset']}")
         print("| gamma0 | runs | absorbing / quiet / relaxing / active | cycles | eta' last | contact share | f (0.01 a) | D_yy [a^2/cycle] | log10 tau | quiet after (cycles) |")
         print("|---|---|---|---|---|---|---|---|---|---|")
         for r in out["amplitudes"][kind]:
@@ -549,6 +550,26 @@ def _print(out: dict[str, Any], cases) -> None:
                   f"{_f(r['log10_tau'], '{:.2f}')} ({r['tau_censored']} censored) | "
                   + ",".join(str(q) if q is not None else f">{n}" for q, n in zip(r["quiet_cycle"], r["cycles"]))
                   + " |")
+        law = (out.get("relaxation_law") or {}).get(kind)
+        if law:
+            print(f"\n   relaxation times about gamma_c = {_f(law['gamma_c'])} (interval {law['gamma_c_ci']})\n"
+                  "| gamma0 | side | tau [cycles] | ± ln | bound | packings | per packing | used |\n|---|---|---|---|---|---|---|---|")
+            for r, p in zip(law["times"], law["points"]):
+                bound = ("yes" if r["bound"] else "no") + (f" ({r['undecided']} relaxing)" if r["undecided"] else "")
+                print(f"| {r['gamma0']:g} | {r['side']} | {_f(r['tau'], '{:.3g}')} | {_f(r['log_tau_err'], '{:.2f}')} | {bound} | "
+                      f"{len(r['packings'])} | {r['times'] if r['times'] is not None else ''} | {'yes' if p['used'] else ''} |")
+            for side, fit in law["fits"].items():
+                ends = law["nu_at_gamma_c_ends"][side]
+                if fit is None:
+                    print(f"   nu {side}: fewer than two amplitudes")
+                    continue
+                print(f"   nu {side} = {fit['nu']:.2f} (CI {fit['nu_ci']}, {len(fit['amplitudes'])} amplitudes "
+                      f"{fit['amplitudes']}, dof {fit['dof']}); at the ends of gamma_c's interval: "
+                      + ", ".join(_f(v, '{:.2f}') for v in ends))
+                j = law["joint"][side]
+                if j:
+                    print(f"   gamma_c free too: gamma_c = {j['gamma_c']:.3f} ± {j['gamma_c_err']:.2g}, "
+                          f"nu = {j['nu']:.2f} ± {j['nu_err']:.2g} (dof {j['dof']})")
     print("\nactive runs of 60+ cycles: eta' of cycles 11-21 against the last 50\n"
           "| kind | gamma0 | packing | cycles | cycles 11-21 | last 50 | change | slope after 21 [1/cycle] |\n"
           "|---|---|---|---|---|---|---|---|")

@@ -39,8 +39,16 @@ the gradient diffusivity D_yy(n) = <dy^2> / 2 per cycle [a^2 / cycle] as the ord
   than three active amplitudes, free otherwise), its Student-t interval from the fit's
   covariance (95 % coverage measured on synthetic ensembles: tests/test_threshold.py), and
   the spread over bootstrap draws of the packings as a check;
-- the relaxation exponents: log tau against log |gamma0 - gamma_c| on each side
-  (uncensored runs only), tau ~ |gamma0 - gamma_c|^-nu.
+- whether the onset fit is pinned at the bracket's reversible end (``onset["pinned"]``): the
+  fit would put gamma_c below an amplitude at which every packing is reversible, so it only
+  says gamma_c is at or above that amplitude. gamma_c is then the middle of the reversible
+  bracket (from that amplitude to the first at which no packing went reversible, active or
+  still relaxing) and its interval that bracket.
+
+:class:`RelaxationLaw` fits tau ~ |gamma0 - gamma_c|^-nu on each side of gamma_c from
+per-amplitude relaxation times (the time to the quiet state below, the approach to the active
+plateau above: :func:`rheodem.sweep.threshold_study.relaxation_times`), with nu at the ends of
+gamma_c's interval, since near gamma_c the exponent depends on where gamma_c is.
 """
 
 from __future__ import annotations
@@ -54,7 +62,8 @@ import numpy as np
 from rheodem.analysis.base import Compute, computed_property
 from rheodem.analysis.drift import slow_drift
 
-__all__ = ["ActivityRelaxation", "activity_relaxation", "ThresholdEstimate", "STATES", "REVERSIBLE", "D_MIN"]
+__all__ = ["ActivityRelaxation", "activity_relaxation", "ThresholdEstimate", "RelaxationLaw", "plateau_approach",
+           "STATES", "REVERSIBLE", "D_MIN"]
 
 #: The states of a run, in the order of the phase map; the first two are the reversible side.
 STATES = ("absorbing", "quiet", "relaxing", "active")
@@ -221,8 +230,10 @@ def _onset_fit(g: np.ndarray, state: np.ndarray, order: np.ndarray, lo: float | 
         return None
     if not (dof > 0 and math.isfinite(err)):
         err, dof = math.nan, max(dof, 0)
+    # at the lower bound: the active runs alone would put gamma_c below an all-reversible amplitude
+    pinned = bool(free_beta and lo_bound > 0 and gc - lo_bound <= 1e-6 * max(1.0, lo_bound))
     return {"gamma_c": gc, "gamma_c_err": err, "dof": dof, "beta": beta, "amplitude": amp,
-            "beta_fixed": not free_beta, "runs": int(m.sum()), "amplitudes": int(amps.size)}
+            "beta_fixed": not free_beta, "runs": int(m.sum()), "amplitudes": int(amps.size), "pinned": pinned}
 
 
 class ThresholdEstimate(Compute):
@@ -242,22 +253,20 @@ class ThresholdEstimate(Compute):
     def _settings(self) -> dict[str, Any]:
         return {"n_bootstrap": self.n_bootstrap, "level": self.level, "seed": self.seed}
 
-    def compute(self, gamma0, packing, state, order, tau, tau_censored) -> "ThresholdEstimate":
-        """Args: per run, the amplitude, the packing label, the state (:data:`STATES`), the
-        steady order parameter (D_yy of the last window), tau [cycles] and whether tau is
-        censored."""
+    def compute(self, gamma0, packing, state, order) -> "ThresholdEstimate":
+        """Args: per run, the amplitude, the packing label, the state (:data:`STATES`) and the
+        steady order parameter (D_yy of the last window). (The relaxation times are
+        :class:`RelaxationLaw`'s.)"""
         g = np.asarray(gamma0, np.float64)
         pk = np.asarray(packing, dtype=object)
         st = np.asarray(state, dtype=object)
         fi = np.asarray(order, np.float64)
-        ta = np.asarray(tau, np.float64)
-        ce = np.asarray(tau_censored, bool)
-        if not (g.size == pk.size == st.size == fi.size == ta.size == ce.size) or g.size == 0:
+        if not (g.size == pk.size == st.size == fi.size) or g.size == 0:
             raise ValueError("ThresholdEstimate.compute: needs one value per run in every argument")
         bad = sorted(set(st) - set(STATES))
         if bad:
             raise ValueError(f"ThresholdEstimate.compute: unknown state(s) {bad}; allowed {STATES}")
-        self._g, self._pk, self._st, self._fi, self._ta, self._ce = g, pk, st, fi, ta, ce
+        self._g, self._pk, self._st, self._fi = g, pk, st, fi
         amps = np.unique(g)
         self._table = []
         for a in amps:
@@ -270,6 +279,10 @@ class ThresholdEstimate(Compute):
         self._lo = max(all_abs) if all_abs else None
         above = [a for a in all_act if self._lo is None or a > self._lo]
         self._hi = min(above) if above else None
+        # the smallest amplitude above lo at which no packing went reversible (active or still relaxing)
+        none_rev = [r["gamma0"] for r in self._table if sum(r[s_] for s_ in REVERSIBLE) == 0
+                    and (self._lo is None or r["gamma0"] > self._lo)]
+        self._hi_rev = min(none_rev) if none_rev else None
         self._half = self._crossing()
         self._onset = _onset_fit(g, st, fi, self._lo)
         self._boot = self._bootstrap()
@@ -301,20 +314,6 @@ class ThresholdEstimate(Compute):
                 out.append(r["gamma_c"])
         return np.array(out)
 
-    def _exponent(self, side: str, gamma_c: float) -> dict[str, Any] | None:
-        sel = (~self._ce) & np.isfinite(self._ta) & (self._ta > 0)
-        sel &= (self._g < gamma_c) if side == "below" else (self._g > gamma_c)
-        if side == "below":
-            sel &= np.isin(self._st, REVERSIBLE)
-        else:
-            sel &= self._st == "active"
-        x = np.abs(self._g[sel] - gamma_c)
-        if np.unique(x).size < 3:  # an exponent from two amplitudes is a line through two points
-            return None
-        slope, icpt = np.polyfit(np.log(x), np.log(self._ta[sel]), 1)
-        return {"nu": float(-slope), "prefactor": float(math.exp(icpt)), "runs": int(sel.sum()),
-                "amplitudes": int(np.unique(x).size)}
-
     # -------------------------------------------------------------- results
     @computed_property
     def table(self) -> list[dict[str, Any]]:
@@ -326,6 +325,14 @@ class ThresholdEstimate(Compute):
         """(largest amplitude at which every run is reversible -- absorbing or quiet --, smallest
         all-active amplitude above it)."""
         return self._lo, self._hi
+
+    @computed_property
+    def bracket_reversible(self) -> tuple[float | None, float | None]:
+        """(the bracket's reversible end, the smallest amplitude above it at which no packing is
+        reversible): tighter than :attr:`bracket` when packings are still relaxing, since a run
+        that has not gone quiet in its cycles counts against reversibility without counting as
+        active."""
+        return self._lo, self._hi_rev
 
     @computed_property
     def gamma_half(self) -> float | None:
@@ -347,19 +354,29 @@ class ThresholdEstimate(Compute):
 
     @computed_property
     def gamma_c(self) -> float | None:
-        """The onset fit's gamma_c when it lies in the bracket, else the middle of the bracket,
-        else the onset fit's, else ``gamma_half``."""
-        if self._onset is not None and self.onset_in_bracket is not False:
-            return self._onset["gamma_c"]
+        """The onset fit's gamma_c when it lies in the bracket and is not pinned at its
+        reversible end; when pinned, the middle of :attr:`bracket_reversible`; when outside the
+        bracket, the middle of the bracket; else the onset fit's, else ``gamma_half``."""
+        on = self._onset
+        if on is not None and self.onset_in_bracket is not False and not on.get("pinned"):
+            return on["gamma_c"]
+        if on is not None and on.get("pinned") and self._lo is not None and self._hi_rev is not None:
+            return 0.5 * (self._lo + self._hi_rev)
         if self._lo is not None and self._hi is not None:
             return 0.5 * (self._lo + self._hi)
-        return self._half
+        return on["gamma_c"] if on is not None else self._half
 
     @computed_property
     def gamma_c_ci(self) -> tuple[float, float] | None:
         """The onset fit's interval for gamma_c: Student t on its residual degrees of freedom
-        with the fit's covariance (None without residual freedom)."""
+        with the fit's covariance (None without residual freedom). When the fit is pinned at the
+        bracket's reversible end (the active runs alone would put gamma_c below an amplitude at
+        which every packing is reversible) its covariance is that of a constrained optimum, not
+        an interval: :attr:`bracket_reversible` is returned instead (gamma_c lies between the
+        last amplitude at which every packing went reversible and the first at which none did)."""
         on = self._onset
+        if on is not None and on.get("pinned") and self._lo is not None and self._hi_rev is not None:
+            return float(self._lo), float(self._hi_rev)
         if on is None or self.onset_in_bracket is False or not math.isfinite(on["gamma_c_err"]) or on["dof"] < 1:
             return None
         from scipy import stats as _st
@@ -376,18 +393,173 @@ class ThresholdEstimate(Compute):
         q = 0.5 * (1.0 - self.level)
         return float(np.quantile(self._boot, q)), float(np.quantile(self._boot, 1.0 - q))
 
-    @computed_property
-    def exponents(self) -> dict[str, Any]:
-        """tau ~ |gamma0 - gamma_c|^-nu below and above gamma_c (None where it cannot be fitted)."""
-        gc = self.gamma_c
-        if gc is None:
-            return {"below": None, "above": None}
-        return {"below": self._exponent("below", gc), "above": self._exponent("above", gc)}
-
     def to_dict(self) -> dict[str, Any]:
-        return {"table": self.table, "bracket": list(self.bracket), "gamma_half": self.gamma_half,
+        return {"table": self.table, "bracket": list(self.bracket),
+                "bracket_reversible": list(self.bracket_reversible), "gamma_half": self.gamma_half,
                 "onset": self.onset, "onset_in_bracket": self.onset_in_bracket, "gamma_c": self.gamma_c,
                 "gamma_c_ci": self.gamma_c_ci,
                 "gamma_c_packings": self.gamma_c_packings,
-                "bootstrap_draws": int(self._boot.size), "exponents": self.exponents,
+                "bootstrap_draws": int(self._boot.size),
                 "packings": int(np.unique(self._pk).size), "level": self.level}
+
+
+def plateau_approach(cycle: Sequence[float], d_yy: Sequence[float]) -> tuple[float, float, float]:
+    """How fast a run from a random packing reaches its active state: (tau, tau_err, D_inf)
+    [cycles, cycles, a^2/cycle] of D(n) = D_inf + (D_1 - D_inf) exp(-(n - 1) / tau) fitted to
+    the gradient diffusivity D_yy(n) (one run, or the mean over packings of one amplitude);
+    tau is nan when D_1 does not exceed the plateau by more than three times the tail's
+    scatter (the approach is faster than a cycle, or hidden in the noise)."""
+    n = np.asarray(cycle, np.float64)
+    d = np.asarray(d_yy, np.float64)
+    if n.size < 4 or n.size != d.size or not (np.all(np.isfinite(n)) and np.all(np.isfinite(d))):
+        raise ValueError("plateau_approach: needs at least 4 matching finite cycle and d_yy rows")
+    return _fit_decay(n, d, free_limit=True)
+
+
+class RelaxationLaw(Compute):
+    """tau ~ A |gamma0 - gamma_c|^-nu on each side of gamma_c (Corté et al., Nature Physics
+    2008: nu ~ 1.1-1.4 on both sides in experiment and simulation).
+
+    Inputs are one time per amplitude and side (below: the packings' geometric mean time to
+    the quiet state; above: the approach time of the mean D_yy(n) to its plateau), with the
+    standard error of log tau over packings where there are several. A time marked as a
+    bound (a packing not yet in its state, an approach faster than the record resolves) is
+    reported and left out of the fit. The fit is least squares of log tau on
+    log |gamma0 - gamma_c| over the amplitudes on the side (unweighted: the scatter between
+    amplitudes sets the error; Student-t interval on n - 2 degrees of freedom). With two
+    amplitudes it is the line through them (``dof`` 0, no interval): a slope, not a measured
+    exponent. Because the amplitudes closest to gamma_c weigh most in the slope, nu is also
+    given at the ends of gamma_c's interval (``nu_at_gamma_c_ends``), and fitted with gamma_c
+    free (``joint``, four amplitudes or more): when its errors are large, the times do not
+    determine nu and gamma_c separately.
+
+    Args:
+        level: confidence level of the intervals.
+    """
+
+    def __init__(self, level: float = 0.95):
+        self.level = float(level)
+
+    def _settings(self) -> dict[str, Any]:
+        return {"level": self.level}
+
+    def compute(self, gamma0, side, tau, log_tau_err, bound, gamma_c: float,
+                gamma_c_ci: tuple[float, float] | None = None) -> "RelaxationLaw":
+        """Args: per (amplitude, side), gamma0, ``"below"``/``"above"``, tau [cycles], the standard
+        error of ln tau (nan when one packing), and whether tau is only a bound; then gamma_c and
+        its interval."""
+        g = np.asarray(gamma0, np.float64)
+        sd = np.asarray(side, dtype=object)
+        ta = np.asarray(tau, np.float64)
+        le = np.asarray(log_tau_err, np.float64)
+        bd = np.asarray(bound, bool)
+        if not (g.size == sd.size == ta.size == le.size == bd.size):
+            raise ValueError("RelaxationLaw.compute: needs one value per amplitude in every argument")
+        bad = sorted(set(sd) - {"below", "above"})
+        if bad:
+            raise ValueError(f"RelaxationLaw.compute: unknown side(s) {bad}; allowed ('below', 'above')")
+        if not (gamma_c is not None and math.isfinite(gamma_c) and gamma_c > 0):
+            raise ValueError(f"RelaxationLaw.compute: gamma_c must be a positive number, got {gamma_c!r}")
+        self._g, self._sd, self._ta, self._le, self._bd = g, sd, ta, le, bd
+        self._gc = float(gamma_c)
+        self._ci = None if gamma_c_ci is None else (float(gamma_c_ci[0]), float(gamma_c_ci[1]))
+        self._fits = {s_: self._fit(s_, self._gc) for s_ in ("below", "above")}
+        self._ends = {s_: [self._nu(self._fit(s_, e)) for e in (self._ci or ())] for s_ in ("below", "above")}
+        self._joint = {s_: self._joint_fit(s_) for s_ in ("below", "above")}
+        self._mark_computed()
+        return self
+
+    def _used(self, side: str, gc: float) -> np.ndarray:
+        # an amplitude at gamma_c (a fit pinned at the bracket's end) has no distance to take a log of
+        tol = 1e-6 * gc
+        on_side = (self._g < gc - tol) if side == "below" else (self._g > gc + tol)
+        return (self._sd == side) & on_side & ~self._bd & np.isfinite(self._ta) & (self._ta > 0)
+
+    def _fit(self, side: str, gc: float) -> dict[str, Any] | None:
+        m = self._used(side, gc)
+        x = np.log(np.abs(self._g[m] - gc))
+        y = np.log(self._ta[m])
+        if x.size < 2 or np.unique(x).size < 2:
+            return None
+        dof = int(x.size) - 2
+        if dof == 0:
+            slope, icpt = np.polyfit(x, y, 1)
+            err = lo = hi = math.nan
+        else:
+            (slope, icpt), cov = np.polyfit(x, y, 1, cov="unscaled")
+            resid = y - (slope * x + icpt)
+            s2 = float(resid @ resid) / dof
+            err = float(math.sqrt(max(cov[0, 0] * s2, 0.0)))
+            from scipy import stats as _st
+            t = float(_st.t.ppf(0.5 + 0.5 * self.level, dof))
+            lo, hi = float(-slope - t * err), float(-slope + t * err)
+        return {"nu": float(-slope), "nu_err": err if math.isfinite(err) else None,
+                "nu_ci": [lo, hi] if math.isfinite(lo) else None,
+                "prefactor": float(math.exp(icpt)), "amplitudes": [float(v) for v in self._g[m]], "dof": dof}
+
+    def _joint_fit(self, side: str) -> dict[str, Any] | None:
+        """ln tau = ln A - nu ln |gamma0 - gamma_c| with gamma_c free too, over the side's
+        amplitudes at the given gamma_c (at least four: one residual degree of freedom); gamma_c
+        kept beyond the side's amplitudes. None when it cannot be fitted."""
+        from scipy.optimize import curve_fit
+
+        m = self._used(side, self._gc)
+        x, y = self._g[m], np.log(self._ta[m])
+        if np.unique(x).size < 4:
+            return None
+        sign = 1.0 if side == "below" else -1.0  # gamma_c - gamma0 > 0 below, < 0 above
+        edge = float(x.max()) if side == "below" else float(x.min())
+
+        def model(xx, lna, gc, nu):
+            return lna - nu * np.log(np.clip(sign * (gc - xx), 1e-12, None))
+
+        lo, hi = (edge + 1e-6, edge + 10.0) if side == "below" else (edge - 10.0, edge - 1e-6)
+        p0 = [float(y.mean()), min(max(self._gc, lo), hi), 1.0]
+        try:
+            p, cov = curve_fit(model, x, y, p0=p0, bounds=([-50.0, lo, 0.0], [50.0, hi, 10.0]), maxfev=20000)
+        except (RuntimeError, ValueError):
+            return None
+        err = np.sqrt(np.clip(np.diag(cov), 0.0, None)) if np.all(np.isfinite(cov)) else np.full(3, math.nan)
+        return {"gamma_c": float(p[1]), "gamma_c_err": float(err[1]), "nu": float(p[2]), "nu_err": float(err[2]),
+                "dof": int(x.size) - 3}
+
+    @staticmethod
+    def _nu(fit: dict[str, Any] | None) -> float | None:
+        return None if fit is None else fit["nu"]
+
+    @computed_property
+    def points(self) -> list[dict[str, Any]]:
+        """Per input row: gamma0, side, |gamma0 - gamma_c|, tau, its log error, bound, and whether
+        the fit at gamma_c used it."""
+        out = []
+        for k in range(self._g.size):
+            side = str(self._sd[k])
+            used = bool(self._used(side, self._gc)[k])
+            out.append({"gamma0": float(self._g[k]), "side": side, "distance": float(abs(self._g[k] - self._gc)),
+                        "tau": float(self._ta[k]) if math.isfinite(self._ta[k]) else None,
+                        "log_tau_err": float(self._le[k]) if math.isfinite(self._le[k]) else None,
+                        "bound": bool(self._bd[k]), "used": used})
+        return out
+
+    @computed_property
+    def fits(self) -> dict[str, Any]:
+        """{"below": fit, "above": fit}: nu, nu_err, nu_ci (None with two amplitudes), prefactor
+        [cycles], the amplitudes used, dof; None on a side with fewer than two amplitudes."""
+        return {k: (None if v is None else dict(v)) for k, v in self._fits.items()}
+
+    @computed_property
+    def nu_at_gamma_c_ends(self) -> dict[str, list[float | None]]:
+        """nu on each side refitted with gamma_c at the low and the high end of its interval."""
+        return {k: list(v) for k, v in self._ends.items()}
+
+    @computed_property
+    def joint(self) -> dict[str, Any]:
+        """{"below": fit, "above": fit} with gamma_c fitted too (gamma_c, gamma_c_err, nu, nu_err,
+        dof; None with fewer than four amplitudes): whether the times alone fix gamma_c and nu."""
+        return {k: (None if v is None else dict(v)) for k, v in self._joint.items()}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"gamma_c": self._gc, "gamma_c_ci": None if self._ci is None else list(self._ci),
+                "points": self.points, "fits": self.fits, "nu_at_gamma_c_ends": self.nu_at_gamma_c_ends,
+                "joint": self.joint,
+                "level": self.level}

@@ -4,9 +4,11 @@
 - :func:`figure_threshold`: (a) the stroboscopic gradient diffusivity D_yy(n) of every run,
   colour per gamma0 (solid: repulsive, dashed: no repulsion); (b) its last-window value (the
   order parameter: it falls by orders of magnitude below gamma_c) and the active fraction
-  against gamma0, with gamma_c and its interval; (c) the time to the quiet state
-  (:func:`rheodem.sweep.threshold_study.quiet_cycle`) against gamma0 with gamma_c's interval
-  (open: never quiet, the run's length); (d) the last window's eta' against gamma0 with the contact share of it.
+  against gamma0, with gamma_c and its interval; (c) the relaxation times against gamma0 with
+  gamma_c's interval: each reversible run's time to the quiet state
+  (:func:`rheodem.sweep.threshold_study.quiet_cycle`; open: never quiet, the run's length) and,
+  above gamma_c, the approach of the packings' mean D_yy to the active plateau
+  (:func:`rheodem.sweep.threshold_study.relaxation_times`); (d) the last window's eta' against gamma0 with the contact share of it.
 - :func:`figure_phase_map`: the model in (Sr, gamma0): absorbing / quiet / still relaxing /
   active (repulsive panel) and aggregating / steady (adhesive panel), coloured by the cycles
   the run took to be in its state (open: lower bounds), with gamma_c, the paper's amplitudes
@@ -26,7 +28,7 @@ import numpy as np
 from rheodem.analysis.threshold import D_MIN
 from rheodem.figures.base import _new_figure, _save
 from rheodem.sweep.series import FigureError
-from rheodem.sweep.threshold_study import ThresholdCase, quiet_cycle
+from rheodem.sweep.threshold_study import ThresholdCase, quiet_cycle, relaxation_times
 
 __all__ = ["figure_threshold", "figure_phase_map", "figure_steady_viscosity", "PAPER_AMPLITUDES", "EXPERIMENT_AMPLITUDES"]
 
@@ -112,20 +114,30 @@ def figure_threshold(cases: Sequence[ThresholdCase], out: str | Path,
     b.set_title("(b) the order parameter against the amplitude", fontsize=8)
     if b.get_legend_handles_labels()[0]:
         b.legend(fontsize=6, loc="lower right")
-    # (c) the time to the quiet state against gamma0, with gamma_c's interval (against gamma0, not
+    # (c) the relaxation times against gamma0, with gamma_c's interval (against gamma0, not
     # |gamma0 - gamma_c|: the runs that show the slowing down lie inside gamma_c's interval)
     for kind in ("repulsive", "none"):
+        shift = 1.01 if kind == "none" else 0.99
         for x in (x for x in cases if x.kind == kind):
             q = quiet_cycle(x)
-            c.plot(x.gamma0 * (1.01 if kind == "none" else 0.99), max(q if q is not None else x.relaxation.cycles, 0.5),
+            if q is None and x.relaxation.state == "active":
+                continue  # on the active side its time is the approach below
+            c.plot(x.gamma0 * shift, max(q if q is not None else x.relaxation.cycles, 0.5),
                    "v" if q is not None else "^", color=kind_col[kind], mfc="none" if q is None else kind_col[kind],
                    ms=5)
+        for r in relaxation_times(cases, kind):
+            if r["side"] == "above" and r["tau"] is not None:
+                err = r["tau"] * (math.exp(r["log_tau_err"]) - 1.0) if r["log_tau_err"] is not None else None
+                c.errorbar(r["gamma0"] * shift, r["tau"], yerr=err, fmt="o", color=kind_col[kind],
+                           mfc="none" if r["bound"] else kind_col[kind], ms=4, lw=0.8)
         _band(c, estimates.get(kind), kind_col[kind], f"γc ({'Sr 1e-2' if kind == 'repulsive' else 'no repulsion'})")
     c.set_xscale("log")
     c.set_yscale("log")
     c.set_xlabel("γ0")
-    c.set_ylabel("cycles to the quiet state (▲ open: never quiet, the run's length)")
-    c.set_title("(c) time to the quiet state: the last cycle whose 5-cycle mean D_yy > D_min", fontsize=8)
+    c.set_ylabel("cycles (▼ to the quiet state, ▲ open: never quiet;\n● approach of mean D_yy to the active plateau)",
+                 fontsize=7)
+    c.set_title("(c) relaxation times: the last cycle whose 5-cycle mean D_yy > D_min; the active plateau's approach",
+                fontsize=7)
     if c.get_legend_handles_labels()[0]:
         c.legend(fontsize=6, loc="upper left")
     # (d) eta' of the last window and its contact share

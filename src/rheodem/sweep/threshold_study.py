@@ -11,6 +11,10 @@ record), numbers out; :mod:`rheodem.figures.threshold` draws them.
   contact share;
 - :func:`estimate_threshold`: :class:`rheodem.analysis.threshold.ThresholdEstimate` of the
   cases of one kind;
+- :func:`relaxation_times`: per amplitude and side of gamma_c, the relaxation time that
+  :class:`rheodem.analysis.threshold.RelaxationLaw` fits (below: the packings' time to the
+  quiet state; above: the approach of their mean D_yy(n) to the active plateau);
+- :func:`relaxation_law`: those times fitted to tau ~ |gamma0 - gamma_c|^-nu on both sides;
 - :func:`active_stationarity`: the early window of the active runs against their last 50
   cycles (does a 21-cycle steady stop see the plateau of the diffusive state?);
 - :func:`amplitude_table`: per amplitude, the ensemble (mean, standard error over
@@ -37,11 +41,13 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from rheodem.analysis.threshold import D_MIN, STATES, ActivityRelaxation, ThresholdEstimate, activity_relaxation
+from rheodem.analysis.threshold import (D_MIN, REVERSIBLE, STATES, ActivityRelaxation, RelaxationLaw,
+                                       ThresholdEstimate, activity_relaxation, plateau_approach)
 from rheodem.sweep.relaxation_study import packing_label
 from rheodem.sweep.series import _viscosity
 
 __all__ = ["ThresholdCase", "threshold_cases", "active_stationarity", "estimate_threshold", "amplitude_table", "quiet_cycle", "phase_points", "PHASES",
+           "relaxation_times", "relaxation_law",
            "steady_viscosity", "steady_fits", "write_cases_csv", "write_cycles_csv", "archived_cases", "archived_costs",
            "cost_per_cycle", "fmt", "CASES_COLUMNS", "CYCLES_COLUMNS", "RECORD_ACTIVITY", "MISSING",
            "STEADY_COLUMNS", "write_steady_csv", "archived_steady_rows"]
@@ -142,8 +148,7 @@ def estimate_threshold(cases: Sequence[ThresholdCase], kind: str, n_bootstrap: i
     r = [c.relaxation for c in sel]
     return ThresholdEstimate(n_bootstrap=n_bootstrap).compute(
         [c.gamma0 for c in sel], np.array([c.packing for c in sel], dtype=object),
-        np.array([x.state for x in r], dtype=object), [x.d_yy for x in r], [x.tau for x in r],
-        [x.tau_censored for x in r])
+        np.array([x.state for x in r], dtype=object), [x.d_yy for x in r])
 
 
 def _ens(values: list[float]) -> tuple[float | None, float | None]:
@@ -202,6 +207,75 @@ def amplitude_table(cases: Sequence[ThresholdCase], kind: str) -> list[dict[str,
         row["quiet_cycle"] = [quiet_cycle(c) for c in cs]
         out.append(row)
     return out
+
+
+def relaxation_times(cases: Sequence[ThresholdCase], kind: str) -> list[dict[str, Any]]:
+    """The relaxation time of each amplitude of one ``kind``, on each side it has runs of.
+
+    - ``"below"``, from the reversible packings (absorbing or quiet): the geometric mean of
+      their times to the quiet state (:func:`quiet_cycle`), with the standard error of its
+      logarithm over packings. It is a bound (``bound``): a lower one when a packing of the
+      amplitude is still relaxing at its end, an upper one when a packing was quiet from the
+      first cycles (time 0: faster than the 5-cycle mean resolves; ``tau`` None when all were);
+    - ``"above"``, from the active packings: the approach of their mean D_yy(n) (over the
+      cycles all of them ran) to its plateau (:func:`rheodem.analysis.threshold.plateau_approach`),
+      ``tau`` with its fit error as the log error; a bound when the approach is not resolved
+      (``tau`` None: faster than a cycle, or its fit error as large as itself) or when a
+      packing of the amplitude is still relaxing.
+
+    A relaxing packing counts on neither side (its state is not known), but makes both sides'
+    times bounds. Each row: gamma0, side, tau [cycles], log_tau_err, bound, packings, times (per
+    packing, below), undecided (relaxing packings), method; above also the cycles averaged, the
+    first cycle's mean D_yy and the fitted plateau [a^2/cycle]."""
+    sel = [c for c in cases if c.kind == kind]
+    out: list[dict[str, Any]] = []
+    for g in sorted({c.gamma0 for c in sel}):
+        cs = [c for c in sel if c.gamma0 == g]
+        undecided = sum(c.relaxation.state == "relaxing" for c in cs)
+        rev = [c for c in cs if c.relaxation.state in REVERSIBLE]
+        act = [c for c in cs if c.relaxation.state == "active"]
+        if rev:
+            q = [quiet_cycle(c) for c in rev]
+            known = [float(v) for v in q if v is not None and v > 0]
+            tau = err = math.nan
+            if known:
+                logs = np.log(known)
+                tau = float(math.exp(logs.mean()))
+                err = float(logs.std(ddof=1) / math.sqrt(logs.size)) if logs.size > 1 else math.nan
+            out.append({"gamma0": g, "side": "below", "tau": tau if math.isfinite(tau) else None,
+                        "log_tau_err": err if math.isfinite(err) else None,
+                        "bound": bool(undecided or len(known) < len(q)), "packings": [c.packing for c in rev],
+                        "times": q, "undecided": undecided, "method": "time to the quiet state"})
+        if act:
+            m = min(c.activity["msd_y"].size for c in act)
+            mean = np.mean([0.5 * np.asarray(c.activity["msd_y"][:m], float) for c in act], axis=0)
+            ok = np.isfinite(mean)
+            tau, err, d_inf = (plateau_approach(np.arange(1, m + 1)[ok], mean[ok]) if ok.sum() >= 4
+                               else (math.nan, math.nan, math.nan))
+            # resolved: a fitted decay known to better than its own size
+            resolved = math.isfinite(tau) and math.isfinite(err) and err < tau
+            out.append({"gamma0": g, "side": "above", "tau": tau if resolved else None,
+                        "log_tau_err": err / tau if resolved else None,
+                        "bound": bool(undecided or not resolved), "packings": [c.packing for c in act], "times": None,
+                        "undecided": undecided, "cycles": int(m), "d_first": float(mean[0]),
+                        "d_plateau": float(d_inf), "method": "approach of the mean D_yy to the active plateau"})
+    return out
+
+
+def relaxation_law(cases: Sequence[ThresholdCase], kind: str, estimate: ThresholdEstimate | None
+                   ) -> dict[str, Any] | None:
+    """:func:`relaxation_times` of one ``kind`` and their
+    :class:`~rheodem.analysis.threshold.RelaxationLaw` about the estimate's gamma_c and interval
+    (``{"times": rows, **law.to_dict()}``); None without cases or gamma_c."""
+    rows = relaxation_times(cases, kind)
+    if not rows or estimate is None or estimate.gamma_c is None:
+        return None
+    nan = math.nan
+    law = RelaxationLaw().compute([r["gamma0"] for r in rows], [r["side"] for r in rows],
+                                  [nan if r["tau"] is None else r["tau"] for r in rows],
+                                  [nan if r["log_tau_err"] is None else r["log_tau_err"] for r in rows],
+                                  [r["bound"] for r in rows], estimate.gamma_c, estimate.gamma_c_ci)
+    return {"times": rows, **law.to_dict()}
 
 
 def active_stationarity(cases: Sequence[ThresholdCase], early: tuple[int, int] = (11, 21), late: int = 50,
