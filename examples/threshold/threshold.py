@@ -44,8 +44,9 @@ Written to ``--out``:
 - ``threshold_cycles.csv``: the per-cycle series of every run (eta', |eta*|, contact share
   and the activity columns);
 - ``adhesive_long_cycles.csv``: the same for the adhesive long runs, every cycle;
-- ``threshold.json``: gamma_c per kind (bracket, share-of-packings crossing, onset fit with
-  its interval, relaxation exponents), the per-amplitude ensembles, the stationarity of the
+- ``threshold.json``: gamma_c per kind (bracket, reversible bracket, share-of-packings
+  crossing, onset fit with its interval), the relaxation-time law per kind (the times on each
+  side and tau ~ |gamma0 - gamma_c|^-nu), the per-amplitude ensembles, the stationarity of the
   long active runs (eta' of cycles 11-21 against the last 50), the cost per cycle
   against gamma0, the adhesive long runs' saturation verdicts, the phase-map counts, the
   superseded and archived runs;

@@ -531,14 +531,15 @@ class RelaxationLaw(Compute):
     def points(self) -> list[dict[str, Any]]:
         """Per input row: gamma0, side, |gamma0 - gamma_c|, tau, its log error, bound, and whether
         the fit at gamma_c used it."""
+        # a row is on one side: the union of the two sides' masks is whether the fit used it
+        used = self._used("below", self._gc) | self._used("above", self._gc)
         out = []
         for k in range(self._g.size):
             side = str(self._sd[k])
-            used = bool(self._used(side, self._gc)[k])
             out.append({"gamma0": float(self._g[k]), "side": side, "distance": float(abs(self._g[k] - self._gc)),
                         "tau": float(self._ta[k]) if math.isfinite(self._ta[k]) else None,
                         "log_tau_err": float(self._le[k]) if math.isfinite(self._le[k]) else None,
-                        "bound": bool(self._bd[k]), "used": used})
+                        "bound": bool(self._bd[k]), "used": bool(used[k])})
         return out
 
     @computed_property

@@ -414,13 +414,17 @@ def steady_viscosity(rows: Sequence[dict[str, Any]], kind: str, flow: str) -> li
                               "not_steady": len(rs) - len(ok), "eta": math.nan, "err": math.nan,
                               "sr": float(np.exp(np.mean(np.log([relative_rate(r) for r in rated])))) if rated
                               else math.nan}
-        pt["runs"] = [{"case": r.get("case"), "packing": r.get("packing"), "eta": _viscosity(r)[0],
-                       "err": _viscosity(r)[1], "sr": relative_rate(r), "stop_reason": r.get("stop_reason"),
-                       "counted": any(r is q for q in ok),
-                       "drift_bound": r.get("stop.drift.drift_bound") if flow == "oscillatory" else None,
-                       "d_yy": 0.5 * r["activity.last.msd_y"] if r.get("activity.last.msd_y") is not None else None,
-                       "contact_share": _contact_share(r)}
-                      for r in sorted(rs, key=lambda r: str(r.get("packing")))]
+        counted = {id(q) for q in ok}
+        pt["runs"] = []
+        for r in sorted(rs, key=lambda r: str(r.get("packing"))):
+            eta, err = _viscosity(r)
+            pt["runs"].append({"case": r.get("case"), "packing": r.get("packing"), "eta": eta, "err": err,
+                               "sr": relative_rate(r), "stop_reason": r.get("stop_reason"),
+                               "counted": id(r) in counted,
+                               "drift_bound": r.get("stop.drift.drift_bound") if flow == "oscillatory" else None,
+                               "d_yy": (0.5 * r["activity.last.msd_y"] if r.get("activity.last.msd_y") is not None
+                                        else None),
+                               "contact_share": _contact_share(r)})
         if ok:
             eta = np.array([float(_viscosity(r)[0]) for r in ok])
             own = _viscosity(ok[0])[1]
