@@ -353,3 +353,36 @@ def test_stop_records_as_the_engine_writes_them(tmp_path):
     assert isinstance(rows[0]["stop_cycle"], int)
     assert (rows[1]["stop_reason"], rows[1]["stop_cycle"], rows[1]["status"]) == ("signal", 7.25, "incomplete")
     assert (rows[2]["stop_reason"], rows[2]["stop_strain"], rows[2]["stop_cycle"]) == ("cap", 2, None)
+
+
+def test_a_subset_file_run_into_the_directory_does_not_hide_the_full_files_cases(tmp_path):
+    """sweep.json keeps every sweep file's cases as that file was last run here: collect takes the
+    union, so a subset file (a few cases re-run or added) hides nothing, while a case that the
+    same file no longer expands to (an earlier expansion) is still left out."""
+    from sweep_helpers import write_sweep
+
+    from rheodem.sweep.execute import run_sweep
+    from rheodem.sweep.spec import load_sweep
+
+    full = load_sweep(write_sweep(tmp_path, grid='"flow.shear_rate" = [0.01, 0.02, 0.03]', name="full"))
+    sweep_dir = tmp_path / "sw"
+    for case in full.cases:  # run here, so that the sweeps below only skip (no cluster)
+        run_case(str(prepare_case(sweep_dir, case, full)), case.config)
+    assert run_sweep(full, sweep_dir, quiet=True).count(action="skipped") == 3
+    subset = load_sweep(write_sweep(tmp_path, grid='"flow.shear_rate" = [0.02]', name="subset"))
+    assert [c.hash for c in subset.cases] == [full.cases[1].hash]  # the same case identity
+    assert run_sweep(subset, sweep_dir, quiet=True).count(action="skipped") == 1
+    status = json.loads((sweep_dir / "sweep.json").read_text())
+    assert [c["hash"] for c in status["cases"]] == [full.cases[1].hash]  # the last run: the subset
+    assert sorted(r["case"] for r in collect(sweep_dir)) == sorted(c.hash for c in full.cases)
+    # the full file shrinks: its dropped cases leave the table, the subset's case stays
+    shrunk = load_sweep(write_sweep(tmp_path, grid='"flow.shear_rate" = [0.01]', name="full"))
+    run_sweep(shrunk, sweep_dir, quiet=True)
+    assert sorted(r["case"] for r in collect(sweep_dir)) == sorted(c.hash for c in full.cases[:2])
+    # a sweep.json from before the record (no "files"): its own cases are kept as that file's
+    doc = json.loads((sweep_dir / "sweep.json").read_text())
+    legacy = {k: v for k, v in doc.items() if k != "files"}
+    legacy["cases"] = [{"hash": full.cases[2].hash}]
+    (sweep_dir / "sweep.json").write_text(json.dumps(legacy))
+    run_sweep(subset, sweep_dir, quiet=True)
+    assert sorted(r["case"] for r in collect(sweep_dir)) == sorted(c.hash for c in full.cases[1:])

@@ -312,7 +312,9 @@ def start_local_cluster(n_workers: int):
 
 def _status_doc(spec: SweepSpec, sweep_dir: Path, outcomes: dict[str, dict[str, Any]], started: str,
                 finished: str | None, n_workers: int, scheduler: str | None,
-                elsewhere: Any = ()) -> dict[str, Any]:
+                elsewhere: Any = (), files: dict[str, list[str]] | None = None) -> dict[str, Any]:
+    """The status of this sweep run. ``files``: the previous document's ``files`` (the case hashes
+    of every sweep file run into this directory); this file's entry is replaced by its cases."""
     counts: dict[str, int] = {"total": len(spec.cases), "finished": 0, "failed": 0, "running": 0, "pending": 0}
     cases = []
     for case in spec.cases:
@@ -329,7 +331,21 @@ def _status_doc(spec: SweepSpec, sweep_dir: Path, outcomes: dict[str, dict[str, 
     return {"sweep": spec.name, "sweep_file": str(spec.path), "base": str(spec.base_path),
             "description": spec.description, "swept_keys": spec.swept_keys, "sweep_dir": str(sweep_dir),
             "scheduler": scheduler, "n_workers": n_workers, "started": started, "updated": _now(),
-            "finished": finished, "counts": counts, "cases": cases}
+            "finished": finished, "counts": counts, "cases": cases,
+            "files": {**(files or {}), str(spec.path): [c.hash for c in spec.cases]}}
+
+
+def _previous_files(status_path: Path) -> dict[str, list[str]]:
+    """The ``files`` record of an existing sweep.json: sweep file -> its case hashes as last run.
+
+    A sweep.json written before the record existed contributes its own sweep file's cases, so
+    a subset file run into the directory afterwards does not hide them."""
+    doc = _read_json(status_path) or {}
+    files = doc.get("files")
+    if isinstance(files, dict):
+        return {str(k): [str(h) for h in v] for k, v in files.items() if isinstance(v, list)}
+    hashes = [c.get("hash") for c in doc.get("cases", []) if isinstance(c, dict) and c.get("hash")]
+    return {str(doc.get("sweep_file") or doc.get("sweep") or "?"): hashes} if hashes else {}
 
 
 def _register_stop_plugin(client: Any) -> None:
@@ -398,6 +414,7 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
         else:
             todo.append(case)
     status_path = sweep_dir / STATUS_FILE
+    files = _previous_files(status_path)
     n_skipped = len(result.outcomes)
     progress = SweepProgress(len(spec.cases), skipped=n_skipped, stream=stream, quiet=quiet, interval=refresh)
 
@@ -405,7 +422,7 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
 
     def save(finished: str | None = None) -> None:
         _write_json(status_path, _status_doc(spec, result.sweep_dir, result.outcomes, started, finished,
-                                             result.n_workers, scheduler, elsewhere=set(deferred)))
+                                             result.n_workers, scheduler, elsewhere=set(deferred), files=files))
 
     def show(running: int, eta: float | None, force: bool = False) -> None:
         n_failed = sum(1 for o in result.outcomes.values() if o.get("status") == "failed")
