@@ -27,7 +27,7 @@ from rheodem.sweep.identity import recorded_matches
 from rheodem.sweep.spec import Case, SweepError, SweepSpec, canonical_json
 
 __all__ = ["CASE_FILE", "OUTCOME_FILE", "STATUS_FILE", "RUN_FILES", "case_directory", "prepare_case",
-           "inspect_case"]
+           "inspect_case", "status_files"]
 
 CASE_FILE = "case.json"
 OUTCOME_FILE = "outcome.json"
@@ -56,6 +56,19 @@ def _read_json(path: Path) -> dict[str, Any] | None:
         return json.loads(path.read_text())
     except (OSError, ValueError):
         return None
+
+
+def status_files(doc: dict[str, Any]) -> dict[str, list[str]]:
+    """The ``files`` record of a sweep.json document: sweep file -> its case hashes as that file
+    last expanded in this directory (:mod:`rheodem.sweep.execute` keeps it, ``collect`` reads it).
+
+    A document written before the record existed stands for its own sweep file's cases (the
+    last run's); no document, or one without cases, gives {}."""
+    files = doc.get("files")
+    if isinstance(files, dict):
+        return {str(k): [str(h) for h in v] for k, v in files.items() if isinstance(v, list)}
+    hashes = [str(c["hash"]) for c in doc.get("cases", []) if isinstance(c, dict) and c.get("hash")]
+    return {str(doc.get("sweep_file") or doc.get("sweep") or "?"): hashes} if hashes else {}
 
 
 def case_directory(sweep_dir: str | Path, case_hash: str) -> Path:

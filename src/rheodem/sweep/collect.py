@@ -54,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from rheodem.sweep.cases import CASE_FILE, OUTCOME_FILE, inspect_case
+from rheodem.sweep.cases import CASE_FILE, OUTCOME_FILE, inspect_case, status_files
 from rheodem.sweep.tables import (CYCLE_ACTIVITY_COLUMNS, CYCLE_VALUE_COLUMNS, INSTALL_HINT, STRING_COLUMNS, CycleTable, ParquetUnavailable,
                                   read_cycle_table, read_results_csv, table_columns, write_cycle_tables,
                                   write_tables)
@@ -332,19 +332,6 @@ def _stop(meta: dict[str, Any] | None) -> dict[str, Any]:
     return out
 
 
-def _current_cases(status_doc: dict[str, Any]) -> set[str]:
-    """The case hashes to collect: every sweep file's cases as that file was last run here.
-
-    Directories left by an earlier expansion of the same file (another code version's defaults
-    give other hashes) are not among them; the cases of another sweep file run into the same
-    directory (a subset of the full file, say) are. A sweep.json without the ``files`` record
-    gives the cases of its last run. Empty: no record, collect every case directory."""
-    files = status_doc.get("files")
-    if isinstance(files, dict):
-        return {str(h) for v in files.values() if isinstance(v, list) for h in v}
-    return {c.get("hash") for c in status_doc.get("cases", []) if isinstance(c, dict)}
-
-
 def _collect(sweep_dir: str | Path, *, window: int | None, max_frames: int | None, refresh: bool,
              progress: bool) -> tuple[list[dict[str, Any]], list[tuple[dict[str, Any], dict[str, Any], dict]]]:
     import sys
@@ -355,7 +342,9 @@ def _collect(sweep_dir: str | Path, *, window: int | None, max_frames: int | Non
         raise FileNotFoundError(f"{root}: no 'cases' folder (not a sweep directory?)")
     status_doc = _read_json(root / "sweep.json") or {}
     settings = {"window": window, "max_frames": max_frames}
-    current = _current_cases(status_doc)
+    # every sweep file's cases as that file last expanded here: an earlier expansion of the same
+    # file (another code version's hashes) is left out, another file's cases (a subset) are not
+    current = {h for hashes in status_files(status_doc).values() for h in hashes}
     entries = []
     for d in sorted(p for p in cases_dir.iterdir() if (p / CASE_FILE).is_file()):
         if current and d.name not in current:

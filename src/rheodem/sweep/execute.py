@@ -65,7 +65,8 @@ from rheodem.storage.runlock import RunLock, RunLockError, lock_status
 from rheodem.storage.safeio import OutputError, output_error
 from rheodem.sweep.identity import LegacyCaseError, adopt_legacy_cases
 from rheodem.sweep.cases import (CASE_FILE, OUTCOME_FILE, RUN_FILES, STATUS_FILE, _error_of, _now, _read_json,
-                                 _remove_run_files, _write_json, case_directory, inspect_case, prepare_case)
+                                 _remove_run_files, _write_json, case_directory, inspect_case, prepare_case,
+                                 status_files)
 from rheodem.sweep.progress import SweepProgress
 from rheodem.sweep.spec import Case, SweepError, SweepSpec
 
@@ -335,19 +336,6 @@ def _status_doc(spec: SweepSpec, sweep_dir: Path, outcomes: dict[str, dict[str, 
             "files": {**(files or {}), str(spec.path): [c.hash for c in spec.cases]}}
 
 
-def _previous_files(status_path: Path) -> dict[str, list[str]]:
-    """The ``files`` record of an existing sweep.json: sweep file -> its case hashes as last run.
-
-    A sweep.json written before the record existed contributes its own sweep file's cases, so
-    a subset file run into the directory afterwards does not hide them."""
-    doc = _read_json(status_path) or {}
-    files = doc.get("files")
-    if isinstance(files, dict):
-        return {str(k): [str(h) for h in v] for k, v in files.items() if isinstance(v, list)}
-    hashes = [c.get("hash") for c in doc.get("cases", []) if isinstance(c, dict) and c.get("hash")]
-    return {str(doc.get("sweep_file") or doc.get("sweep") or "?"): hashes} if hashes else {}
-
-
 def _register_stop_plugin(client: Any) -> None:
     """Give every worker (present and future) the cooperative-stop plugin."""
     from rheodem.sweep.worker_signals import CaseStopPlugin
@@ -414,7 +402,7 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, *, scheduler
         else:
             todo.append(case)
     status_path = sweep_dir / STATUS_FILE
-    files = _previous_files(status_path)
+    files = status_files(_read_json(status_path) or {})
     n_skipped = len(result.outcomes)
     progress = SweepProgress(len(spec.cases), skipped=n_skipped, stream=stream, quiet=quiet, interval=refresh)
 
